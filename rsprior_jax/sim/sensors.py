@@ -1,0 +1,144 @@
+"""Ray-cast LiDAR and camera (``mjx.ray``), and geometric crash detection.
+
+The arena is static, so rays are cast against one MJX ``Data`` of the arena computed once
+(the robot's own body is excluded); only the sensor pose changes from step to step. That
+keeps the sensors independent of the physics backend and of the batch's physics state.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from rsprior_jax.sim.arena import ArenaSpec
+
+LIDAR_MIN_RANGE = 0.12  # m
+LIDAR_MAX_RANGE = 3.5  # m
+AMBIENT = 0.35  # fraction of a surface's colour lit without the ceiling light
+DARK_LEVEL = 0.03  # fraction left when the lights are off
+BACKGROUND_RGB = (0.1, 0.1, 0.12)
+
+
+def _rot_z(yaw):
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    zero, one = jnp.zeros_like(c), jnp.ones_like(c)
+    return jnp.stack([jnp.stack([c, -s, zero]), jnp.stack([s, c, zero]), jnp.stack([zero, zero, one])])
+
+
+class RayScene:
+    """MJX model + static arena data for casting rays, with per-geom shading tables."""
+
+    def __init__(self, spec: ArenaSpec):
+        self.spec = spec
+        model = spec.model
+        self.mjx_model = mjx.put_model(model, impl="jax")
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        self.mjx_data = mjx.put_data(model, data, impl="jax")
+        self.geom_rgb = jnp.asarray(np.concatenate([spec.geom_rgb, [BACKGROUND_RGB]]), jnp.float32)
+        self.geom_type = jnp.asarray(np.concatenate([model.geom_type, [-1]]), jnp.int32)
+        self.geom_pos = jnp.asarray(np.concatenate([data.geom_xpos, [[0, 0, 0]]]), jnp.float32)
+        self.geom_mat = jnp.asarray(np.concatenate([data.geom_xmat.reshape(-1, 3, 3), [np.eye(3)]]), jnp.float32)
+        self.geom_size = jnp.asarray(np.concatenate([model.geom_size, [[1, 1, 1]]]), jnp.float32)
+        self.light_pos = jnp.asarray(spec.light_pos, jnp.float32)
+
+    def cast(self, origin, dirs, groups):
+        """origin [3], dirs [R, 3] unit -> (dist [R], geom [R]); no hit: (-1, -1)."""
+        cast_one = lambda d: mjx.ray(self.mjx_model, self.mjx_data, origin, d,
+                                     geomgroup=groups, bodyexclude=self.spec.robot_body)
+        return jax.vmap(cast_one)(dirs)
+
+    def normal(self, geom, point, dirs):
+        """Surface normal [R, 3] at `point` [R, 3] of `geom` [R], facing the ray."""
+        rot = self.geom_mat[geom]
+        local = jnp.einsum("rji,rj->ri", rot, point - self.geom_pos[geom])
+        size = self.geom_size[geom]
+        # Boxes: the face whose normalised coordinate is largest. Spheres: radial.
+        face = jnp.argmax(jnp.abs(local) / size, axis=-1)
+        box_n = jax.nn.one_hot(face, 3) * jnp.sign(jnp.take_along_axis(local, face[:, None], -1))
+        t = self.geom_type[geom][:, None]
+        n_local = jnp.where(t == mujoco.mjtGeom.mjGEOM_BOX, box_n,
+                            jnp.where(t == mujoco.mjtGeom.mjGEOM_SPHERE, local, jnp.array([0.0, 0.0, 1.0])))
+        n = jnp.einsum("rij,rj->ri", rot, n_local)
+        n = n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
+        return jnp.where(jnp.sum(n * dirs, -1, keepdims=True) > 0, -n, n)
+
+
+def lidar_directions(n_beams: int) -> np.ndarray:
+    """[n_beams, 2] unit beam directions in the robot frame; beam 0 points forward, CCW."""
+    angles = 2 * np.pi * np.arange(n_beams) / n_beams
+    return np.stack([np.cos(angles), np.sin(angles)], -1).astype(np.float32)
+
+
+def lidar_ranges(scene: RayScene, pose, beam_dirs, key=None, noise_std=0.0):
+    """Pose (x, y, yaw) -> LiDAR ranges [n_beams] float32 metres in [0.12, 3.5].
+
+    Beyond the maximum range (or no hit) reads the maximum range; optional Gaussian noise
+    is added before clipping.
+    """
+    rot = _rot_z(pose[2])
+    origin = jnp.concatenate([pose[:2], jnp.zeros(1)]) + rot @ scene.spec.lidar_offset
+    dirs2 = beam_dirs @ rot[:2, :2].T
+    dirs = jnp.concatenate([dirs2, jnp.zeros((dirs2.shape[0], 1), dirs2.dtype)], -1)
+    dist, _ = scene.cast(origin, dirs, scene.spec.obstacle_groups)
+    dist = jnp.where(dist < 0, LIDAR_MAX_RANGE, dist)
+    if key is not None and noise_std > 0:
+        dist = dist + noise_std * jax.random.normal(key, dist.shape)
+    return jnp.clip(dist, LIDAR_MIN_RANGE, LIDAR_MAX_RANGE).astype(jnp.float32)
+
+
+def camera_directions(width: int, height: int, fov_deg: float) -> np.ndarray:
+    """[H*W, 3] unit pixel ray directions in the robot frame (x forward, y left, z up)."""
+    f = 0.5 * width / np.tan(np.deg2rad(fov_deg) / 2)
+    u = np.arange(width) + 0.5 - width / 2
+    v = np.arange(height) + 0.5 - height / 2
+    uu, vv = np.meshgrid(u, v)  # row 0 is the top of the image
+    d = np.stack([np.full_like(uu, f), -uu, -vv], -1).reshape(-1, 3)
+    return (d / np.linalg.norm(d, axis=-1, keepdims=True)).astype(np.float32)
+
+
+def camera_image(scene: RayScene, pose, pixel_dirs, width, height, lights_off):
+    """Pose -> RGB image [H, W, 3] uint8, shaded by hit colour and the ceiling light."""
+    rot = _rot_z(pose[2])
+    origin = jnp.concatenate([pose[:2], jnp.zeros(1)]) + rot @ scene.spec.camera_offset
+    dirs = pixel_dirs @ rot.T
+    dist, geom = scene.cast(origin, dirs, scene.spec.visible_groups)
+    hit = geom >= 0
+    geom = jnp.where(hit, geom, scene.geom_rgb.shape[0] - 1)
+    point = origin + jnp.maximum(dist, 0)[:, None] * dirs
+    n = scene.normal(geom, point, dirs)
+    to_light = scene.light_pos - point
+    to_light = to_light / jnp.maximum(jnp.linalg.norm(to_light, axis=-1, keepdims=True), 1e-9)
+    diffuse = jnp.clip(jnp.sum(n * to_light, -1), 0.0, 1.0)
+    light = jnp.where(hit, AMBIENT + (1 - AMBIENT) * diffuse, 1.0)
+    light = jnp.where(lights_off, DARK_LEVEL, light)
+    rgb = scene.geom_rgb[geom] * light[:, None]
+    img = jnp.round(jnp.clip(rgb, 0, 1) * 255).astype(jnp.uint8)
+    return img.reshape(height, width, 3)
+
+
+def footprint_crash(spec: ArenaSpec, pose, margin):
+    """True where the robot footprint is within `margin` m of any obstacle box.
+
+    Separating-axis test of two rectangles: they are apart when some face normal of
+    either separates their projections by more than `margin`.
+    """
+    yaw = pose[2]
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    rot = jnp.array([[c, -s], [s, c]])
+    center = pose[:2] + rot @ spec.footprint_offset
+    half_r = jnp.asarray(spec.footprint_half)
+    oc = jnp.asarray(spec.obstacle_center)
+    oh = jnp.asarray(spec.obstacle_half)
+    oyaw = jnp.asarray(spec.obstacle_yaw)
+    orot = jnp.stack([jnp.stack([jnp.cos(oyaw), -jnp.sin(oyaw)], -1),
+                      jnp.stack([jnp.sin(oyaw), jnp.cos(oyaw)], -1)], -2)  # [K, 2, 2]
+    axes = jnp.concatenate([jnp.broadcast_to(rot.T, orot.shape), jnp.swapaxes(orot, -1, -2)], -2)  # [K, 4, 2]
+    delta = oc - center  # [K, 2]
+    proj_r = jnp.abs(jnp.einsum("kad,de->kae", axes, rot)) @ half_r  # [K, 4]
+    proj_o = jnp.einsum("kae,ke->ka", jnp.abs(jnp.einsum("kad,kde->kae", axes, orot)), oh)
+    gap = jnp.abs(jnp.einsum("kad,kd->ka", axes, delta)) - proj_r - proj_o
+    return jnp.any(jnp.all(gap <= margin, axis=-1))

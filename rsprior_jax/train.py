@@ -1,0 +1,288 @@
+"""The pure training program: ``make_train(config)`` -> ``Trainer`` with ``init`` and ``chunk``.
+
+All runs (seeds, or sweep points) advance together: each run has its own environments,
+replay, networks, optimisers, exploration and hyperparameters, stacked on a leading run
+axis. One lockstep step of every run is:
+
+    epsilon-greedy act -> vmap(env.step) -> replay insert -> DDQN update(s)
+    -> (when the run has completed its next K episodes) a State-Net update of E steps
+       on replay data with the prior loss.
+
+The State-Net update sits behind a scalar ``lax.cond`` (any run due?) and a per-run
+``lax.cond`` inside a ``lax.map`` over runs, so it costs nothing on the steps where no
+run is due, and only the due runs pay for it. A ``lax.cond`` under ``vmap`` would run both
+branches at every step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from rsprior_jax import buffer, ddqn, priors
+from rsprior_jax.config import TrainConfig
+from rsprior_jax.envs import EnvState, NavEnv, make
+from rsprior_jax.networks import QNet, StateNet
+
+LOG_FIELDS = ("return", "length", "reached", "crashed", "env_step")
+
+
+@struct.dataclass
+class RunState:
+    """One run. With a leading run axis R on every leaf, many runs."""
+
+    env: EnvState  # [N]
+    replay: buffer.ReplayState
+    q_params: Any
+    q_target: Any
+    q_opt: Any
+    s_params: Any  # State-Net (unused for true_pose)
+    s_target: Any  # State-Net target copy (end_to_end only; else equal to s_params)
+    s_opt: Any
+    key: jax.Array
+    hypers: dict
+    env_steps: jax.Array  # [] int32 lockstep steps taken
+    q_updates: jax.Array  # [] int32
+    episodes: jax.Array  # [] int32 completed episodes (capped at the budget)
+    state_updates: jax.Array  # [] int32
+    next_state_update: jax.Array  # [] int32 episode count that triggers the next update
+    episode_log: dict  # LOG_FIELDS -> [episodes]
+    prior_terms: dict  # last State-Net update's loss terms
+
+
+def _adam(learning_rate):
+    return optax.chain(optax.clip_by_global_norm(10.0), optax.adam(learning_rate))
+
+
+@dataclasses.dataclass(frozen=True)
+class Trainer:
+    config: TrainConfig
+    env: NavEnv
+    init: Callable  # (keys [R], hypers {k: [R]}) -> RunState [R]
+    chunk: Callable  # RunState [R] -> (RunState [R], metrics {k: [R]}), jitted, donates its input
+    evaluate: Callable  # (RunState [R], key) -> {k: [R]}
+    policy_features: Callable
+    state_net: StateNet
+    q_net: QNet
+
+
+def make_train(config: TrainConfig) -> Trainer:
+    config.validate()
+    env = make(config.env, **dict(config.env_overrides))
+    multi = env.num_targets > 1
+    N, R = config.num_envs, config.num_seeds
+    rep = config.representation
+    state_net = StateNet(config.state_dim, config.modality, config.hidden)
+    q_net = QNet(env.num_actions, tuple(config.q_hidden))
+    obs_spec = env.observation_spec()
+    q_tx = optax.inject_hyperparams(_adam)(learning_rate=1e-3)
+    s_tx = optax.inject_hyperparams(_adam)(learning_rate=1e-3)
+
+    def features(s_params, obs, pose, target):
+        """Q-Net input [B, n] from observations (or the true pose for the baseline)."""
+        if rep == "true_pose":
+            return jnp.concatenate([pose[:, :2], jnp.cos(pose[:, 2:]), jnp.sin(pose[:, 2:])], -1)
+        return state_net.apply(s_params, obs["camera"], obs["lidar"], target if multi else None)
+
+    def q_values(q_params, feats, target):
+        return q_net.apply(q_params, feats, target if multi else None)
+
+    def transition_example():
+        obs = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), obs_spec)
+        f32, b = jnp.zeros((), jnp.float32), jnp.zeros((), bool)
+        return dict(obs=obs, next_obs=obs, action=jnp.zeros((), jnp.int32), reward=f32, terminated=b,
+                    truncated=b, pose=jnp.zeros(3), next_pose=jnp.zeros(3), target=jnp.zeros(2))
+
+    def init_one(key, hypers):
+        k_env, k_s, k_q, k_run = jax.random.split(key, 4)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_env, N))
+        obs1 = jax.tree_util.tree_map(lambda x: x[:1], env_state.obs)
+        tgt1 = env_state.target[:1]
+        s_params = state_net.init(k_s, obs1["camera"], obs1["lidar"], tgt1 if multi else None)
+        feats = features(s_params, obs1, env_state.info["pose"][:1], tgt1)
+        q_params = q_net.init(k_q, feats, tgt1 if multi else None)
+        q_opt = q_tx.init(q_params if rep != "end_to_end" else (s_params, q_params))
+        q_opt.hyperparams["learning_rate"] = hypers["lr_q"]
+        s_opt = s_tx.init(s_params)
+        s_opt.hyperparams["learning_rate"] = hypers["lr_state"]
+        i0 = jnp.zeros((), jnp.int32)
+        log = {f: jnp.zeros((config.episodes,), jnp.int32 if f in ("length", "env_step") else jnp.float32)
+               for f in LOG_FIELDS}
+        prior_terms = {k: jnp.zeros((), jnp.float32) for k in
+                       ("temporal_coherence", "proportionality", "causality", "repeatability", "regularisation", "total")}
+        return RunState(env=env_state, replay=buffer.init(transition_example(), N, config.buffer_capacity),
+                        q_params=q_params, q_target=q_params, q_opt=q_opt, s_params=s_params, s_target=s_params,
+                        s_opt=s_opt, key=k_run, hypers=hypers, env_steps=i0, q_updates=i0, episodes=i0,
+                        state_updates=i0, next_state_update=jnp.int32(config.random_episodes),
+                        episode_log=log, prior_terms=prior_terms)
+
+    def td_loss_fn(params, target_params, batch, h):
+        if rep == "end_to_end":
+            (s_p, q_p), (s_t, q_t) = params, target_params
+        else:
+            s_p = s_t = None
+            q_p, q_t = params, target_params
+        s_p = batch["s_params"] if s_p is None else s_p
+        s_t = batch["s_params"] if s_t is None else s_t
+        tgt = batch["target"]
+        feats = features(s_p, batch["obs"], batch["pose"], tgt)
+        q = q_values(q_p, feats, tgt)
+        next_online = q_values(q_p, features(s_p, batch["next_obs"], batch["next_pose"], tgt), tgt)
+        next_target = q_values(q_t, features(s_t, batch["next_obs"], batch["next_pose"], tgt), tgt)
+        target = ddqn.double_q_target(jax.lax.stop_gradient(next_online), next_target,
+                                      batch["reward"], batch["terminated"], h["gamma"])
+        loss, _ = ddqn.td_loss(q, batch["action"], target, h["huber_delta"])
+        return loss
+
+    def q_update(run: RunState, key):
+        """One DDQN gradient step (skipped until the replay holds a batch, or after the budget)."""
+        batch = buffer.sample(run.replay, key, config.batch_size)
+        s_params = jax.lax.stop_gradient(run.s_params)
+        batch = dict(batch, s_params=s_params)
+        if rep == "end_to_end":
+            params, target = (run.s_params, run.q_params), (run.s_target, run.q_target)
+        else:
+            params, target = run.q_params, run.q_target
+        loss, grads = jax.value_and_grad(td_loss_fn)(params, target, batch, run.hypers)
+        updates, opt = q_tx.update(grads, run.q_opt, params)
+        new_params = optax.apply_updates(params, updates)
+        active = (buffer.num_transitions(run.replay) >= config.batch_size) & (run.episodes < config.episodes)
+        keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, old)
+        new_params, opt = keep(new_params, params), keep(opt, run.q_opt)
+        n_updates = run.q_updates + active.astype(jnp.int32)
+        new_target = ddqn.hard_target_update(new_params, target, n_updates, config.target_period)
+        new_target = keep(new_target, target)
+        if rep == "end_to_end":
+            run = run.replace(s_params=new_params[0], q_params=new_params[1],
+                              s_target=new_target[0], q_target=new_target[1])
+        else:
+            run = run.replace(q_params=new_params, q_target=new_target)
+        return run.replace(q_opt=opt, q_updates=n_updates), jnp.where(active, loss, 0.0), active
+
+    def act_and_learn(run: RunState):
+        key, k_act, k_q = jax.random.split(run.key, 3)
+        es = run.env
+        feats = features(run.s_params, es.obs, es.info["pose"], es.target)
+        q = q_values(run.q_params, feats, es.target)
+        eps = jnp.where(run.episodes >= config.random_episodes, run.hypers["eps"], 1.0)
+        action = ddqn.epsilon_greedy(k_act, q, eps)
+        new = jax.vmap(env.step)(es, action)
+        replay = buffer.insert(run.replay, dict(
+            obs=es.obs, next_obs=new.next_obs, action=action, reward=new.reward, terminated=new.terminated,
+            truncated=new.truncated, pose=es.info["pose"], next_pose=new.info["next_pose"], target=es.target))
+
+        done = new.terminated | new.truncated
+        idx = run.episodes + jnp.cumsum(done) - 1
+        record = done & (idx < config.episodes)
+        slot = jnp.where(record, idx, config.episodes)  # out of range -> dropped
+        values = {"return": new.info["episode_return"], "length": new.info["episode_length"],
+                  "reached": new.info["reached"].astype(jnp.float32), "crashed": new.info["crashed"].astype(jnp.float32),
+                  "env_step": jnp.full((N,), run.env_steps + 1, jnp.int32)}
+        log = {f: run.episode_log[f].at[slot].set(values[f].astype(run.episode_log[f].dtype), mode="drop")
+               for f in LOG_FIELDS}
+        episodes = jnp.minimum(run.episodes + jnp.sum(done), config.episodes)
+        run = run.replace(env=new, replay=replay, key=key, env_steps=run.env_steps + 1, episode_log=log,
+                          episodes=episodes)
+        losses = []
+        for k in jax.random.split(k_q, config.updates_per_step):
+            run, loss, active = q_update(run, k)
+            losses.append(loss)
+        rec = record.astype(jnp.float32)
+        metrics = {"episodes_done": jnp.sum(rec), "return_sum": jnp.sum(rec * values["return"]),
+                   "reached_sum": jnp.sum(rec * values["reached"]), "crashed_sum": jnp.sum(rec * values["crashed"]),
+                   "td_loss_sum": sum(losses), "td_updates": active.astype(jnp.float32) * config.updates_per_step}
+        return run, metrics
+
+    def state_update_one(s_params, s_opt, replay, key, hypers):
+        """E gradient steps of the prior loss on consecutive replay pairs."""
+        tol_change, tol_diff = hypers["reward_change_tol"], hypers["reward_diff_tol"]
+        weights = {k: hypers[k] for k in priors.DEFAULT_WEIGHTS}
+
+        def loss_fn(p, first, second):
+            valid = ~(first["terminated"] | first["truncated"])
+            tgt = first["target"] if multi else None
+            s = state_net.apply(p, first["obs"]["camera"], first["obs"]["lidar"], tgt)
+            s_next = state_net.apply(p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt)
+            losses = priors.prior_losses(s, s_next, first["reward"], second["reward"], first["action"], valid,
+                                         config.prior_kind, tol_change, tol_diff)
+            return priors.total_loss(losses, weights, p)
+
+        def one(carry, k):
+            p, opt = carry
+            first, second = buffer.sample_consecutive(replay, k, config.state_batch_size)
+            (_, terms), grads = jax.value_and_grad(loss_fn, has_aux=True)(p, first, second)
+            updates, opt = s_tx.update(grads, opt, p)
+            return (optax.apply_updates(p, updates), opt), terms
+
+        (s_params, s_opt), terms = jax.lax.scan(one, (s_params, s_opt), jax.random.split(key, config.state_update_steps))
+        return s_params, s_opt, jax.tree_util.tree_map(lambda t: t[-1], terms)
+
+    def maybe_state_update(runs: RunState):
+        due = (runs.episodes >= runs.next_state_update) & (runs.next_state_update < config.episodes)
+
+        def per_run(args):
+            s_params, s_opt, replay, key, hypers, prior_terms, is_due = args
+            k_use, k_next = jax.random.split(key)
+            return jax.lax.cond(
+                is_due,
+                lambda: (*state_update_one(s_params, s_opt, replay, k_use, hypers), k_next),
+                lambda: (s_params, s_opt, prior_terms, key))
+
+        def update(runs):
+            s_params, s_opt, terms, keys = jax.lax.map(
+                per_run, (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms, due))
+            return runs.replace(
+                s_params=s_params, s_target=s_params, s_opt=s_opt, prior_terms=terms, key=keys,
+                state_updates=runs.state_updates + due, next_state_update=runs.next_state_update + due * config.state_update_every)
+
+        return jax.lax.cond(jnp.any(due), update, lambda r: r, runs)
+
+    def step(runs, _):
+        runs, metrics = jax.vmap(act_and_learn)(runs)
+        if rep == "priors":
+            runs = maybe_state_update(runs)
+        return runs, metrics
+
+    def chunk(runs):
+        runs, metrics = jax.lax.scan(step, runs, None, length=config.chunk_steps)
+        metrics = jax.tree_util.tree_map(lambda m: jnp.sum(m, 0), metrics)
+        metrics["prior_terms"] = runs.prior_terms
+        return runs, metrics
+
+    def init(keys, hypers):
+        return jax.vmap(init_one)(keys, hypers)
+
+    def evaluate_one(run: RunState, key, lights_off_steps=(0, 0)):
+        """Greedy episodes from fresh starts, one per env slot; first episode of each slot counts."""
+        E = config.eval_episodes
+        states = jax.vmap(env.reset)(jax.random.split(key, E))
+
+        def body(carry, _):
+            es, finished, ret, reached, crashed, length = carry
+            feats = features(run.s_params, es.obs, es.info["pose"], es.target)
+            action = jnp.argmax(q_values(run.q_params, feats, es.target), -1)
+            new = jax.vmap(env.step)(es, action)
+            live = ~finished
+            ret = ret + live * new.reward
+            length = length + live
+            reached = reached | (live & new.info["reached"])
+            crashed = crashed | (live & new.info["crashed"])
+            finished = finished | new.terminated | new.truncated
+            return (new, finished, ret, reached, crashed, length), None
+
+        zeros_b = jnp.zeros(E, bool)
+        carry = (states, zeros_b, jnp.zeros(E), zeros_b, zeros_b, jnp.zeros(E, jnp.int32))
+        (_, _, ret, reached, crashed, length), _ = jax.lax.scan(body, carry, None, length=env.config.max_steps)
+        return {"eval_return": ret.mean(), "eval_success": reached.mean(), "eval_crash": crashed.mean(),
+                "eval_length": length.mean()}
+
+    def evaluate(runs, key):
+        return jax.vmap(evaluate_one)(runs, jax.random.split(key, R))
+
+    return Trainer(config=config, env=env, init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0),
+                   evaluate=jax.jit(evaluate), policy_features=features, state_net=state_net, q_net=q_net)
