@@ -165,16 +165,18 @@ def prior_losses(
 
 
 def l2_regularisation(params) -> jax.Array:
-    """Sum of squares of every leaf of a params pytree (weights and biases).
+    """Mean of the squares of every parameter (weights and biases) of a pytree.
 
-    params: any pytree of float arrays. Returns a float32 scalar (0 for an
-    empty tree).
+    A mean rather than a sum keeps the paper's weight (3) meaningful whatever the
+    network's size: a sum over ~10^5 parameters would dominate the prior terms.
+    Returns a float32 scalar (0 for an empty tree).
     """
     leaves = jax.tree_util.tree_leaves(params)
-    return sum(
-        (jnp.sum(jnp.square(leaf)) for leaf in leaves),
-        jnp.zeros((), jnp.float32),
-    )
+    if not leaves:
+        return jnp.zeros((), jnp.float32)
+    total = sum(jnp.sum(jnp.square(leaf)) for leaf in leaves)
+    count = sum(leaf.size for leaf in leaves)
+    return (total / count).astype(jnp.float32)
 
 
 def total_loss(

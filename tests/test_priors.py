@@ -252,9 +252,9 @@ def test_unknown_kind_raises():
 # ---------------------------------------------------------------- total loss
 
 
-def test_l2_regularisation_sums_all_leaves():
+def test_l2_regularisation_is_mean_square_of_all_leaves():
     params = {"dense": {"kernel": jnp.array([[1.0, 2.0]]), "bias": jnp.array([3.0])}}
-    assert float(l2_regularisation(params)) == pytest.approx(14.0)
+    assert float(l2_regularisation(params)) == pytest.approx(14.0 / 3)
 
 
 def test_total_loss_with_default_weights():
@@ -263,11 +263,11 @@ def test_total_loss_with_default_weights():
                   causality=jnp.float32(3.0),
                   repeatability=jnp.float32(4.0))
     params = {"kernel": jnp.array([[1.0, 2.0]]), "bias": jnp.array([3.0])}
-    # 3*1 + 15*2 + 15*3 + 15*4 + 3*(1+4+9) = 3 + 30 + 45 + 60 + 42 = 180.
+    # 3*1 + 15*2 + 15*3 + 15*4 + 3*(1+4+9)/3 = 3 + 30 + 45 + 60 + 14 = 152.
     total, terms = total_loss(losses, DEFAULT_WEIGHTS, params)
-    assert float(total) == pytest.approx(180.0)
-    assert float(terms["total"]) == pytest.approx(180.0)
-    assert float(terms["regularisation"]) == pytest.approx(14.0)
+    assert float(total) == pytest.approx(152.0)
+    assert float(terms["total"]) == pytest.approx(152.0)
+    assert float(terms["regularisation"]) == pytest.approx(14.0 / 3)
     assert set(terms) == set(TERMS) | {"regularisation", "total"}
 
 

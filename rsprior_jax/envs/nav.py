@@ -177,7 +177,9 @@ class NavEnv:
         step_count = state.step_count + 1
         truncated = (step_count >= c.max_steps) & ~terminated
         next_obs = self.observe(qpos, state.lights_off, k_obs)
-        ep_return = state.info["episode_return"] + reward
+        # step_count == 0: first step of an episode (after reset or auto-reset), whose info
+        # still holds the previous episode's final return.
+        ep_return = jnp.where(state.step_count == 0, 0.0, state.info["episode_return"]) + reward
 
         stepped = state.replace(
             qpos=qpos, qvel=qvel, obs=next_obs, next_obs=next_obs, reward=reward, terminated=terminated,

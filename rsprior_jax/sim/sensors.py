@@ -60,8 +60,8 @@ class RayScene:
         face = jnp.argmax(jnp.abs(local) / size, axis=-1)
         box_n = jax.nn.one_hot(face, 3) * jnp.sign(jnp.take_along_axis(local, face[:, None], -1))
         t = self.geom_type[geom][:, None]
-        n_local = jnp.where(t == mujoco.mjtGeom.mjGEOM_BOX, box_n,
-                            jnp.where(t == mujoco.mjtGeom.mjGEOM_SPHERE, local, jnp.array([0.0, 0.0, 1.0])))
+        n_local = jnp.where(t == int(mujoco.mjtGeom.mjGEOM_BOX), box_n,
+                            jnp.where(t == int(mujoco.mjtGeom.mjGEOM_SPHERE), local, jnp.array([0.0, 0.0, 1.0])))
         n = jnp.einsum("rij,rj->ri", rot, n_local)
         n = n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
         return jnp.where(jnp.sum(n * dirs, -1, keepdims=True) > 0, -n, n)

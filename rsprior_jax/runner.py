@@ -1,0 +1,249 @@
+"""The driver: a Python loop over compiled training chunks, with a run folder.
+
+Between chunks it logs (``metrics.csv``, TensorBoard), shows progress, checks that the
+losses are finite, checkpoints (orbax, atomic) and reacts to SIGINT/SIGTERM by saving and
+stopping. At the end it runs the greedy evaluation and writes the learning curves.
+
+Run folder::
+
+    config.json      static config, hyperparameters, seed, versions
+    metrics.csv      one row per chunk (pooled over seeds)
+    episodes.csv     one row per (seed, episode)
+    eval.json        final greedy evaluation per seed
+    curves.png       success rate and crash ratio (rolling 100 episodes), mean +- std over seeds
+    tb/              TensorBoard events
+    checkpoints/     orbax checkpoints of the full training state (replay included)
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+import signal
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rsprior_jax import config as C
+from rsprior_jax.train import LOG_FIELDS, make_train
+
+METRIC_COLUMNS = ("chunk", "env_steps", "episodes", "mean_return", "success_rate", "crash_ratio",
+                  "td_loss", "temporal_coherence", "proportionality", "causality", "repeatability",
+                  "regularisation", "prior_total", "state_updates", "env_steps_per_s")
+
+
+class TrainingError(RuntimeError):
+    """A run stopped for a reason the user must see (non-finite loss, bad folder...)."""
+
+
+def _atomic_write(path, text):
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _csv_text(columns, rows):
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(columns)
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def _prepare_folder(out, resume, overwrite):
+    if resume:
+        if not os.path.isfile(os.path.join(out, "config.json")):
+            raise TrainingError(f"cannot resume {out!r}: it holds no config.json of a run.")
+        return
+    if os.path.exists(out) and os.listdir(out):
+        if not overwrite:
+            raise TrainingError(f"run folder {out!r} is not empty; pass --resume to continue it or --overwrite to replace it.")
+        import shutil
+        shutil.rmtree(out)
+    try:
+        os.makedirs(out, exist_ok=True)
+        probe = os.path.join(out, ".write_test")
+        open(probe, "w").close()
+        os.remove(probe)
+    except OSError as e:
+        raise TrainingError(f"run folder {out!r} is not writable: {e.strerror}.") from None
+
+
+def save_config(out, config, hypers, seed):
+    import mujoco
+    payload = {"config": dataclasses.asdict(config), "hypers": {k: float(v) for k, v in hypers.items()},
+               "seed": seed, "versions": {"jax": jax.__version__, "mujoco": mujoco.__version__}}
+    _atomic_write(os.path.join(out, "config.json"), json.dumps(payload, indent=2))
+
+
+def load_config(out):
+    with open(os.path.join(out, "config.json")) as f:
+        payload = json.load(f)
+    cfg = payload["config"]
+    cfg["env_overrides"] = tuple(tuple(kv) if not isinstance(kv[1], list) else (kv[0], tuple(map(tuple, kv[1])))
+                                 for kv in cfg["env_overrides"])
+    cfg["q_hidden"] = tuple(cfg["q_hidden"])
+    return C.TrainConfig(**cfg), payload["hypers"], payload["seed"]
+
+
+def _row(chunk, runs, m, steps_per_s, num_envs):
+    m = jax.tree_util.tree_map(np.asarray, m)
+    done = m["episodes_done"].sum()
+    safe = lambda x: float(x / done) if done else float("nan")
+    terms = m["prior_terms"]
+    return [chunk, int(np.asarray(runs.env_steps).max()) * num_envs, float(np.asarray(runs.episodes).mean()),
+            safe(m["return_sum"].sum()), safe(m["reached_sum"].sum()), safe(m["crashed_sum"].sum()),
+            float(m["td_loss_sum"].sum() / max(m["td_updates"].sum(), 1)),
+            *(float(terms[k].mean()) for k in ("temporal_coherence", "proportionality", "causality",
+                                               "repeatability", "regularisation", "total")),
+            float(np.asarray(runs.state_updates).mean()), steps_per_s]
+
+
+def _check_finite(chunk, m, runs):
+    m = jax.tree_util.tree_map(np.asarray, m)
+    if not np.all(np.isfinite(m["td_loss_sum"])):
+        return f"the TD loss became non-finite in chunk {chunk}"
+    for k, v in m["prior_terms"].items():
+        if not np.all(np.isfinite(v)):
+            return f"the prior loss term {k!r} became non-finite in chunk {chunk}"
+    for name in ("q_params", "s_params"):
+        leaves = jax.tree_util.tree_leaves(getattr(runs, name))
+        if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
+            return f"parameters {name} became non-finite in chunk {chunk}"
+    return None
+
+
+def _episodes_table(runs):
+    log = {f: np.asarray(runs.episode_log[f]) for f in LOG_FIELDS}
+    n = np.asarray(runs.episodes)
+    rows = []
+    for seed in range(log["return"].shape[0]):
+        for e in range(int(n[seed])):
+            rows.append([seed, e, *(log[f][seed, e].item() for f in LOG_FIELDS)])
+    return rows
+
+
+def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int = 0, resume: bool = False,
+          overwrite: bool = False, progress: bool = True, checkpoint_every: int = 10, max_chunks: int | None = None,
+          log=print) -> dict:
+    """Train ``config.num_seeds`` runs into folder `out`; returns the final summary.
+
+    ``max_chunks`` stops early (after saving a checkpoint), as an interruption would.
+    """
+    import orbax.checkpoint as ocp
+    from tensorboardX import SummaryWriter
+    from tqdm import tqdm
+
+    _prepare_folder(out, resume, overwrite)
+    if resume:
+        config, hypers, seed = load_config(out)
+    else:
+        save_config(out, config, hypers, seed)
+    trainer = make_train(config)
+    R = config.num_seeds
+    hyp = {k: jnp.broadcast_to(jnp.float32(v), (R,)) for k, v in hypers.items()}
+    runs = trainer.init(jax.random.split(jax.random.PRNGKey(seed), R), hyp)
+    ckpt_dir = os.path.abspath(os.path.join(out, "checkpoints"))
+    manager = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True))
+    rows, chunk = [], 0
+    if resume and manager.latest_step() is not None:
+        chunk = manager.latest_step()
+        abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, runs)
+        runs = manager.restore(chunk, args=ocp.args.StandardRestore(abstract))
+        with open(os.path.join(out, "metrics.csv")) as f:
+            rows = [r for r in list(csv.reader(f))[1:] if int(r[0]) <= chunk]
+        log(f"resumed {out} at chunk {chunk} ({int(np.asarray(runs.episodes).min())} episodes)")
+
+    steps_per_chunk = config.chunk_steps * config.num_envs * R
+    # Episodes end by the step limit at the latest, so this many chunks always suffice.
+    chunk_limit = math.ceil(config.episodes / config.num_envs * trainer.env.config.max_steps / config.chunk_steps) + 1
+    stop = {"signal": None}
+    handlers = {}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        handlers[s] = signal.signal(s, on_signal)
+    writer = SummaryWriter(os.path.join(out, "tb"))
+    bar = tqdm(total=config.episodes, initial=int(np.asarray(runs.episodes).min()), desc=f"{config.env} episodes",
+               disable=not progress, unit="ep", dynamic_ncols=True)
+
+    def save(step):
+        manager.save(step, args=ocp.args.StandardSave(runs), force=True)
+        manager.wait_until_finished()
+
+    stopped = None
+    try:
+        while int(np.asarray(runs.episodes).min()) < config.episodes and chunk < chunk_limit:
+            t0 = time.perf_counter()
+            runs, m = trainer.chunk(runs)
+            jax.block_until_ready(m)
+            dt = time.perf_counter() - t0
+            chunk += 1
+            fault = _check_finite(chunk, m, runs)
+            if fault:
+                _atomic_write(os.path.join(out, "metrics.csv"), _csv_text(METRIC_COLUMNS, rows))
+                raise TrainingError(f"{fault}; stopped. The last good checkpoint is kept in {ckpt_dir}.")
+            row = _row(chunk, runs, m, steps_per_chunk / dt, config.num_envs)
+            rows.append(row)
+            for name, value in zip(METRIC_COLUMNS[1:], row[1:]):
+                ns = "losses" if name in ("td_loss", "temporal_coherence", "proportionality", "causality",
+                                          "repeatability", "regularisation", "prior_total") else "charts"
+                if value == value:
+                    writer.add_scalar(f"{ns}/{name}", value, row[1])
+            _atomic_write(os.path.join(out, "metrics.csv"), _csv_text(METRIC_COLUMNS, rows))
+            bar.n = int(np.asarray(runs.episodes).min())
+            bar.set_postfix(success=f"{row[4]:.2f}", crash=f"{row[5]:.2f}", sps=f"{row[-1]:.0f}")
+            bar.refresh()
+            if chunk % checkpoint_every == 0:
+                save(chunk)
+            if stop["signal"] is not None or (max_chunks is not None and chunk >= max_chunks):
+                stopped = stop["signal"] or "max_chunks"
+                save(chunk)
+                break
+    finally:
+        bar.close()
+        writer.close()
+        for s, h in handlers.items():
+            signal.signal(s, h)
+
+    _atomic_write(os.path.join(out, "episodes.csv"), _csv_text(("seed", "episode", *LOG_FIELDS), _episodes_table(runs)))
+    if stopped is not None:
+        log(f"stopped at chunk {chunk} ({'signal ' + str(stopped) if stopped != 'max_chunks' else 'chunk limit'}); "
+            f"continue with --resume {out}")
+        return {"stopped": True, "chunk": chunk}
+    save(chunk)
+    ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), trainer.evaluate(runs, jax.random.PRNGKey(seed + 1)))
+    summary = summarize(runs, config)
+    summary.update({k: v for k, v in ev.items()})
+    summary["eval_success_mean"] = float(np.mean(ev["eval_success"]))
+    summary["eval_crash_mean"] = float(np.mean(ev["eval_crash"]))
+    _atomic_write(os.path.join(out, "eval.json"), json.dumps(summary, indent=2))
+    from rsprior_jax.plots import learning_curves
+    learning_curves(os.path.join(out, "episodes.csv"), os.path.join(out, "curves.png"), title=f"{config.env} ({config.representation})")
+    return summary
+
+
+def summarize(runs, config, window=100):
+    """Success rate, crash ratio and return over each seed's last `window` episodes."""
+    log = {f: np.asarray(runs.episode_log[f]) for f in LOG_FIELDS}
+    n = np.asarray(runs.episodes)
+    out = {"episodes": n.tolist(), "last_success": [], "last_crash": [], "last_return": []}
+    for s in range(len(n)):
+        lo = max(0, int(n[s]) - window)
+        sl = slice(lo, int(n[s]))
+        out["last_success"].append(float(log["reached"][s, sl].mean()) if n[s] else float("nan"))
+        out["last_crash"].append(float(log["crashed"][s, sl].mean()) if n[s] else float("nan"))
+        out["last_return"].append(float(log["return"][s, sl].mean()) if n[s] else float("nan"))
+    for k in ("last_success", "last_crash", "last_return"):
+        out[k + "_mean"] = float(np.mean(out[k]))
+        out[k + "_std"] = float(np.std(out[k]))
+    return out

@@ -1,0 +1,149 @@
+"""The sequential CPU-MuJoCo baseline reproduces the batched JAX env (sensors, physics, step)."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from rsprior_jax import envs
+from rsprior_jax.baseline import SequentialNavEnv, footprint_crash, run_sequential, shaped_reward
+from rsprior_jax.envs import rewards
+from rsprior_jax.sim import robot, sensors
+
+ENVS = ("env1", "env4")
+
+
+def _poses(spec, n, seed=0):
+    rng = np.random.default_rng(seed)
+    xy = spec.start_center + spec.start_half * rng.uniform(-1, 1, (n, 2))
+    return np.concatenate([xy, rng.uniform(-np.pi, np.pi, (n, 1))], -1).astype(np.float32)
+
+
+def _fixed_normal(scene):
+    """``RayScene.normal`` with the geom types compared as ints (see test_jax_box_normals)."""
+    box, sphere = int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_SPHERE)
+
+    def normal(geom, point, dirs):
+        rot = scene.geom_mat[geom]
+        local = jnp.einsum("rji,rj->ri", rot, point - scene.geom_pos[geom])
+        face = jnp.argmax(jnp.abs(local) / scene.geom_size[geom], axis=-1)
+        box_n = jax.nn.one_hot(face, 3) * jnp.sign(jnp.take_along_axis(local, face[:, None], -1))
+        t = scene.geom_type[geom][:, None]
+        n_local = jnp.where(t == box, box_n, jnp.where(t == sphere, local, jnp.array([0.0, 0.0, 1.0])))
+        n = jnp.einsum("rij,rj->ri", rot, n_local)
+        n = n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
+        return jnp.where(jnp.sum(n * dirs, -1, keepdims=True) > 0, -n, n)
+    return normal
+
+
+def _jax_box_normals_ok(env):
+    """Does the JAX scene give a wall's face normal (not +-z) for a point on its face?"""
+    spec, model = env.spec, env.spec.model
+    g = next(i for i in range(model.ngeom) if model.geom_group[i] == 0 and model.geom_bodyid[i] != spec.robot_body)
+    pos, mat, size = (np.asarray(a[g]) for a in (env.scene.geom_pos, env.scene.geom_mat, env.scene.geom_size))
+    point = pos + mat @ np.array([size[0], 0.0, 0.0])  # centre of its +x face
+    n = env.scene.normal(jnp.array([g]), jnp.asarray(point[None]), jnp.asarray(-mat[:, 0][None]))
+    return bool(np.allclose(np.asarray(n[0]), mat[:, 0], atol=1e-5))
+
+
+def _compare_camera(env, seq, poses):
+    observe = jax.jit(env.observe)
+    for pose in poses:
+        for lights_off in (False, True):
+            want = np.asarray(observe(jnp.asarray(pose), jnp.asarray(lights_off), None)["camera"]).astype(int)
+            got = seq.camera(pose, lights_off)
+            assert got.shape == want.shape and got.dtype == np.uint8
+            np.testing.assert_array_less(np.abs(got.astype(int) - want), 3)
+
+
+@pytest.mark.parametrize("name", ENVS)
+def test_lidar_matches_jax(name):
+    env, seq = envs.make(name), SequentialNavEnv(name)
+    observe = jax.jit(env.observe)
+    for pose in _poses(env.spec, 4):
+        want = np.asarray(observe(jnp.asarray(pose), jnp.asarray(False), None)["lidar"])
+        got = seq.lidar(pose)
+        assert got.dtype == np.float32 and got.shape == (env.config.n_beams,)
+        np.testing.assert_allclose(got, want, atol=1e-4)
+
+
+@pytest.mark.parametrize("name", ENVS)
+def test_camera_matches_jax(name):
+    env, seq = envs.make(name), SequentialNavEnv(name)
+    if not _jax_box_normals_ok(env):
+        pytest.xfail("sensors.RayScene.normal: `t == mujoco.mjtGeom.mjGEOM_BOX` on a jax array is the Python "
+                     "bool False, so every box gets the +-z normal; the baseline shades walls correctly.")
+    _compare_camera(env, seq, _poses(env.spec, 3))
+
+
+@pytest.mark.parametrize("name", ENVS)
+def test_camera_matches_jax_with_int_geom_types(name):
+    env, seq = envs.make(name), SequentialNavEnv(name)
+    env.scene.normal = _fixed_normal(env.scene)
+    _compare_camera(env, seq, _poses(env.spec, 3, seed=1))
+
+
+def test_physics_matches_mjx_backend():
+    env, seq = envs.make("env1", physics="mjx"), SequentialNavEnv("env1")
+    step = jax.jit(env.physics.step)
+    q, dq = jnp.array([-0.9, 0.1, 3.0], jnp.float32), jnp.zeros(3, jnp.float32)
+    qs, dqs = np.asarray(q, np.float64), np.zeros(3)
+    for a in (0, 0, 1, 2, 2, 0, 1, 1, 0, 2):
+        v, w = robot.action_command(a, env.config.action_table)
+        np.testing.assert_allclose(seq.commands[a], [float(v), float(w)], atol=1e-6)
+        q, dq = step(q, dq, v, w)
+        qs, dqs = seq.physics_step(qs, dqs, *seq.commands[a])
+        np.testing.assert_allclose(qs, np.asarray(q), atol=1e-4)
+        np.testing.assert_allclose(dqs, np.asarray(dq), atol=1e-4)
+
+
+def test_step_matches_jax_env():
+    env, seq = envs.make("env1", n_beams=90), SequentialNavEnv("env1", n_beams=90)
+    state = env.reset(jax.random.PRNGKey(0))
+    state = state.replace(qpos=jnp.array([-0.9, 0.2, 0.4], jnp.float32))
+    seq.reset(0)
+    seq.set_state(state.qpos, target=state.target)
+    step = jax.jit(env.step)
+    for a in (0, 0, 1, 0, 2, 2, 0, 1, 0, 0):
+        state = step(state, jnp.int32(a))
+        _, reward, terminated, truncated, info = seq.step(a)
+        assert not (terminated or truncated or bool(state.terminated) or bool(state.truncated))
+        np.testing.assert_allclose(seq.qpos, np.asarray(state.qpos), atol=1e-4)
+        np.testing.assert_allclose(reward, float(state.reward), atol=1e-4)
+        np.testing.assert_allclose(info["next_obs"]["lidar"], np.asarray(state.next_obs["lidar"]), atol=1e-4)
+        assert info["episode_length"] == int(state.step_count)
+
+
+def test_crash_and_reward_ports():
+    spec = envs.make("env4").spec
+    rng = np.random.default_rng(0)
+    poses = np.concatenate([rng.uniform(-1.7, 1.7, (300, 2)), rng.uniform(-np.pi, np.pi, (300, 1))], -1).astype(np.float32)
+    want = np.asarray(jax.jit(jax.vmap(lambda p: sensors.footprint_crash(spec, p, 0.01)))(jnp.asarray(poses)))
+    got = np.array([footprint_crash(spec, p, 0.01) for p in poses])
+    assert 0 < want.sum() < len(want)
+    np.testing.assert_array_equal(got, want)
+    for kind in rewards.REWARD_KINDS:
+        for d, h, reached, crashed in ((0.7, -2.0, False, False), (0.1, 0.3, True, False), (1.2, 1.0, False, True)):
+            args = (d, h, reached, crashed, 20.0, -30.0, 0.15, 0.3)
+            np.testing.assert_allclose(shaped_reward(kind, *args), float(rewards.shaped_reward(kind, *args)), rtol=1e-6)
+
+
+def test_auto_reset_and_truncation():
+    seq = SequentialNavEnv("env1", n_beams=16, camera_width=8, camera_height=6)
+    obs, info = seq.reset(3)
+    assert obs["camera"].shape == (6, 8, 3) and obs["camera"].dtype == np.uint8
+    assert obs["lidar"].shape == (16,) and obs["lidar"].dtype == np.float32
+    seq.set_state([-1.3, 0.0, np.pi])  # facing the west wall, 0.1 m behind the footprint
+    for _ in range(20):
+        obs, reward, terminated, truncated, info = seq.step(0)
+        if terminated:
+            break
+    assert terminated and info["crashed"] and reward == seq.config.r_crashed
+    assert seq.step_count == 0 and not np.array_equal(info["pose"], info["next_pose"])
+    seq = SequentialNavEnv("env1", n_beams=16, camera_width=8, camera_height=6, max_steps=3)
+    seq.reset(0)
+    seq.set_state([-0.9, 0.0, 0.0])
+    out = [seq.step(1)[2:4] for _ in range(3)]
+    assert out == [(False, False), (False, False), (False, True)]
+    assert run_sequential(seq, lambda o: 0, 5) > 0
