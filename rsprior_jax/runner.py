@@ -7,7 +7,8 @@ stopping. At the end it runs the greedy evaluation and writes the learning curve
 Run folder::
 
     config.json      static config, hyperparameters, seed, versions
-    metrics.csv      one row per chunk (pooled over seeds)
+    metrics.csv      one row per chunk (pooled over seeds); deterministic for a seed
+    timing.csv       wall time and env-steps/s per chunk
     episodes.csv     one row per (seed, episode)
     eval.json        final greedy evaluation per seed
     curves.png       success rate and crash ratio (rolling 100 episodes), mean +- std over seeds
@@ -35,7 +36,9 @@ from rsprior_jax.train import LOG_FIELDS, make_train
 
 METRIC_COLUMNS = ("chunk", "env_steps", "episodes", "mean_return", "success_rate", "crash_ratio",
                   "td_loss", "temporal_coherence", "proportionality", "causality", "repeatability",
-                  "regularisation", "prior_total", "state_updates", "env_steps_per_s")
+                  "regularisation", "prior_total", "state_updates")
+# Wall-clock figures differ between identical runs, so they live apart from metrics.csv.
+TIMING_COLUMNS = ("chunk", "env_steps", "seconds", "env_steps_per_s")
 
 
 class TrainingError(RuntimeError):
@@ -93,7 +96,7 @@ def load_config(out):
     return C.TrainConfig(**cfg), payload["hypers"], payload["seed"]
 
 
-def _row(chunk, runs, m, steps_per_s, num_envs):
+def _row(chunk, runs, m, num_envs):
     m = jax.tree_util.tree_map(np.asarray, m)
     done = m["episodes_done"].sum()
     safe = lambda x: float(x / done) if done else float("nan")
@@ -103,7 +106,7 @@ def _row(chunk, runs, m, steps_per_s, num_envs):
             float(m["td_loss_sum"].sum() / max(m["td_updates"].sum(), 1)),
             *(float(terms[k].mean()) for k in ("temporal_coherence", "proportionality", "causality",
                                                "repeatability", "regularisation", "total")),
-            float(np.asarray(runs.state_updates).mean()), steps_per_s]
+            float(np.asarray(runs.state_updates).mean())]
 
 
 def _check_finite(chunk, m, runs):
@@ -152,13 +155,16 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
     runs = trainer.init(jax.random.split(jax.random.PRNGKey(seed), R), hyp)
     ckpt_dir = os.path.abspath(os.path.join(out, "checkpoints"))
     manager = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True))
-    rows, chunk = [], 0
+    rows, timing, chunk = [], [], 0
     if resume and manager.latest_step() is not None:
         chunk = manager.latest_step()
         abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, runs)
         runs = manager.restore(chunk, args=ocp.args.StandardRestore(abstract))
         with open(os.path.join(out, "metrics.csv")) as f:
             rows = [r for r in list(csv.reader(f))[1:] if int(r[0]) <= chunk]
+        if os.path.isfile(os.path.join(out, "timing.csv")):
+            with open(os.path.join(out, "timing.csv")) as f:
+                timing = [r for r in list(csv.reader(f))[1:] if int(r[0]) <= chunk]
         log(f"resumed {out} at chunk {chunk} ({int(np.asarray(runs.episodes).min())} episodes)")
 
     steps_per_chunk = config.chunk_steps * config.num_envs * R
@@ -192,16 +198,19 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
             if fault:
                 _atomic_write(os.path.join(out, "metrics.csv"), _csv_text(METRIC_COLUMNS, rows))
                 raise TrainingError(f"{fault}; stopped. The last good checkpoint is kept in {ckpt_dir}.")
-            row = _row(chunk, runs, m, steps_per_chunk / dt, config.num_envs)
+            row = _row(chunk, runs, m, config.num_envs)
             rows.append(row)
+            timing.append([chunk, row[1], dt, steps_per_chunk / dt])
             for name, value in zip(METRIC_COLUMNS[1:], row[1:]):
                 ns = "losses" if name in ("td_loss", "temporal_coherence", "proportionality", "causality",
                                           "repeatability", "regularisation", "prior_total") else "charts"
                 if value == value:
                     writer.add_scalar(f"{ns}/{name}", value, row[1])
             _atomic_write(os.path.join(out, "metrics.csv"), _csv_text(METRIC_COLUMNS, rows))
+            _atomic_write(os.path.join(out, "timing.csv"), _csv_text(TIMING_COLUMNS, timing))
+            writer.add_scalar("charts/env_steps_per_s", steps_per_chunk / dt, row[1])
             bar.n = int(np.asarray(runs.episodes).min())
-            bar.set_postfix(success=f"{row[4]:.2f}", crash=f"{row[5]:.2f}", sps=f"{row[-1]:.0f}")
+            bar.set_postfix(success=f"{row[4]:.2f}", crash=f"{row[5]:.2f}", sps=f"{steps_per_chunk / dt:.0f}")
             bar.refresh()
             if chunk % checkpoint_every == 0:
                 save(chunk)

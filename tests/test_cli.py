@@ -1,0 +1,49 @@
+"""The command line as a user runs it (subprocesses)."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _cli(*args, timeout=600):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.run([sys.executable, "-m", "rsprior_jax", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout, env=env)
+
+
+def test_train_tiny_writes_run_folder(tmp_path):
+    out = tmp_path / "run"
+    r = _cli("train", "--env", "env3", "--preset", "tiny", "--episodes", "6", "--seeds", "1", "--out", str(out),
+             "--no-progress", "--set", "random_episodes=2", "state_update_every=2")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "greedy eval" in r.stdout
+    for name in ("config.json", "metrics.csv", "episodes.csv", "eval.json", "curves.png"):
+        assert (out / name).exists()
+    again = _cli("train", "--env", "env3", "--preset", "tiny", "--out", str(out), "--no-progress")
+    assert again.returncode == 1
+    assert "not empty" in again.stderr and "Traceback" not in again.stderr
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("train", "--env", "env9"), "unknown env 'env9'"),
+    (("train", "--env", "missing.xml"), "does not exist"),
+    (("train", "--preset", "tiny", "--set", "state_dim=0"), "state_dim=0"),
+    (("train", "--preset", "tiny", "--hyper", "eps=2"), "eps"),
+    (("train", "--preset", "tiny", "--set", "bogus=1"), "unknown config option"),
+    (("train", "--preset", "huge"), "unknown preset"),
+    (("train", "--preset", "tiny", "--env-set", "n_beams=0"), "n_beams=0"),
+])
+def test_bad_input_is_one_sentence(args, needle):
+    r = _cli(*args, timeout=120)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert needle in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_unknown_option_exits_nonzero():
+    r = _cli("train", "--frobnicate", timeout=60)
+    assert r.returncode == 2 and "unrecognized arguments" in r.stderr

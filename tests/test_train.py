@@ -1,0 +1,134 @@
+"""The training program and driver on tiny CPU configs: it runs, logs, resumes exactly."""
+
+import csv
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rsprior_jax import config as C
+from rsprior_jax import runner
+from rsprior_jax.train import make_train
+
+TINY = dict(episodes=10, random_episodes=4, state_update_every=3, chunk_steps=20)
+
+
+def _tiny(**kw):
+    return C.preset("tiny", **{**TINY, **kw})
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("run") / "tiny")
+    summary = runner.train(_tiny(), C.hypers(), out, seed=3, progress=False, log=lambda *_: None)
+    return out, summary
+
+
+def _read(path):
+    with open(path) as f:
+        return list(csv.reader(f))
+
+
+def test_run_folder_is_complete(finished_run):
+    out, summary = finished_run
+    for name in ("config.json", "metrics.csv", "timing.csv", "episodes.csv", "eval.json", "curves.png", "tb", "checkpoints"):
+        assert os.path.exists(os.path.join(out, name)), name
+    rows = _read(os.path.join(out, "metrics.csv"))
+    assert tuple(rows[0]) == runner.METRIC_COLUMNS
+    assert len(rows) > 2
+    assert summary["episodes"] == [TINY["episodes"]] * 2
+    ev = json.load(open(os.path.join(out, "eval.json")))
+    assert 0.0 <= ev["eval_success_mean"] <= 1.0 and len(ev["eval_success"]) == 2
+
+
+def test_episode_log_is_consistent(finished_run):
+    out, _ = finished_run
+    rows = _read(os.path.join(out, "episodes.csv"))
+    header, body = rows[0], np.array(rows[1:], float)
+    col = {h: body[:, i] for i, h in enumerate(header)}
+    for seed in (0, 1):
+        sel = col["seed"] == seed
+        assert sel.sum() == TINY["episodes"]
+        assert np.all(np.diff(col["env_step"][sel]) >= 0)  # recorded in the order they ended
+        assert np.all(col["length"][sel] >= 1) and np.all(col["length"][sel] <= 60)
+        # an episode either reached, crashed, or was truncated at the step limit
+        ended = (col["reached"][sel] + col["crashed"][sel]) > 0
+        assert np.all(ended | (col["length"][sel] == 60))
+        assert not np.any((col["reached"][sel] > 0) & (col["crashed"][sel] > 0))
+    # seeds explore differently
+    a, b = (col["return"][col["seed"] == s] for s in (0, 1))
+    assert not np.allclose(a, b)
+
+
+def test_state_net_updates_and_prior_terms_logged(finished_run):
+    out, _ = finished_run
+    rows = _read(os.path.join(out, "metrics.csv"))
+    col = {h: np.array([float(r[i]) for r in rows[1:]]) for i, h in enumerate(rows[0])}
+    assert col["state_updates"][-1] >= 2  # first at 4 episodes, then every 3
+    assert np.all(np.isfinite(col["prior_total"])) and col["prior_total"][-1] > 0
+    assert np.all(np.isfinite(col["td_loss"]))
+
+
+def test_interrupted_and_resumed_run_matches_uninterrupted(finished_run, tmp_path):
+    out, _ = finished_run
+    part = str(tmp_path / "part")
+    first = runner.train(_tiny(), C.hypers(), part, seed=3, progress=False, max_chunks=3, log=lambda *_: None)
+    assert first["stopped"]
+    runner.train(None, None, part, resume=True, progress=False, log=lambda *_: None)
+    assert _read(os.path.join(part, "metrics.csv")) == _read(os.path.join(out, "metrics.csv"))
+    assert _read(os.path.join(part, "episodes.csv")) == _read(os.path.join(out, "episodes.csv"))
+
+
+def test_non_empty_folder_needs_resume_or_overwrite(finished_run):
+    out, _ = finished_run
+    with pytest.raises(runner.TrainingError, match="--resume.*--overwrite"):
+        runner.train(_tiny(), C.hypers(), out, progress=False)
+
+
+@pytest.mark.parametrize("variant", [dict(representation="true_pose"), dict(representation="end_to_end"),
+                                     dict(prior_kind="action", modality="lidar", state_dim=2)])
+def test_variants_train_and_differ_by_seed(variant):
+    cfg = _tiny(episodes=6, num_seeds=2, **variant)
+    trainer = make_train(cfg)
+    hyp = {k: jnp.broadcast_to(v, (2,)) for k, v in C.hypers().items()}
+    runs = trainer.init(jax.random.split(jax.random.PRNGKey(0), 2), hyp)
+    for _ in range(4):
+        runs, m = trainer.chunk(runs)
+    assert np.all(np.isfinite(np.asarray(m["td_loss_sum"])))
+    assert int(np.asarray(runs.q_updates).min()) > 0
+    q = jax.tree_util.tree_leaves(runs.q_params)[0]
+    assert not np.allclose(q[0], q[1])  # each seed its own init
+
+
+def test_same_seed_is_bit_identical():
+    cfg = _tiny(episodes=6)
+    trainer = make_train(cfg)
+    hyp = {k: jnp.broadcast_to(v, (2,)) for k, v in C.hypers().items()}
+    outs = []
+    for _ in range(2):
+        runs = trainer.init(jax.random.split(jax.random.PRNGKey(7), 2), hyp)
+        for _ in range(2):
+            runs, m = trainer.chunk(runs)
+        outs.append(jax.tree_util.tree_map(np.asarray, (m, runs.q_params)))
+    for a, b in zip(jax.tree_util.tree_leaves(outs[0]), jax.tree_util.tree_leaves(outs[1])):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_config_errors_are_clear():
+    with pytest.raises(ValueError, match="state_dim=0"):
+        C.preset("tiny", state_dim=0)
+    with pytest.raises(ValueError, match="batch_size"):
+        C.preset("tiny", batch_size=10**7)
+    with pytest.raises(ValueError, match="representation"):
+        C.preset("tiny", representation="magic")
+    with pytest.raises(ValueError, match="eps"):
+        C.hypers(eps=1.5)
+    with pytest.raises(ValueError, match="w_causality"):
+        C.hypers(w_causality=-1)
+    with pytest.raises(ValueError, match="unknown hyperparameter"):
+        C.hypers(w_magic=1)
+    with pytest.raises(ValueError, match="num_envs"):
+        C.preset("tiny", num_envs=0)
