@@ -47,7 +47,7 @@ class TrainConfig:
     q_hidden: tuple = (64, 64)
     batch_size: int = 128
     """DDQN minibatch."""
-    updates_per_step: int = 2
+    updates_per_step: int = 4
     """DDQN gradient steps per lockstep env step (of num_envs transitions)."""
     target_period: int = 250
     """Target-network copy period, in DDQN updates."""
@@ -93,7 +93,7 @@ class TrainConfig:
 DEFAULT_HYPERS = dict(
     lr_q=1e-3,
     lr_state=1e-3,
-    gamma=0.99,
+    gamma=0.95,  # 0.99 made a crash (-50) about as cheap as the discounted step penalties
     eps=0.1,  # held constant after the first State-Net update (before it: 1, uniform)
     huber_delta=1.0,
     reward_change_tol=0.05,

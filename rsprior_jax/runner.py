@@ -134,7 +134,7 @@ def _episodes_table(runs):
 
 
 def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int = 0, resume: bool = False,
-          overwrite: bool = False, progress: bool = True, checkpoint_every: int = 10, max_chunks: int | None = None,
+          overwrite: bool = False, progress: bool = True, checkpoint_every_s: float = 120.0, max_chunks: int | None = None,
           log=print) -> dict:
     """Train ``config.num_seeds`` runs into folder `out`; returns the final summary.
 
@@ -187,6 +187,7 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
         manager.wait_until_finished()
 
     stopped = None
+    last_save = time.perf_counter()
     try:
         while int(np.asarray(runs.episodes).min()) < config.episodes and chunk < chunk_limit:
             t0 = time.perf_counter()
@@ -212,8 +213,9 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
             bar.n = int(np.asarray(runs.episodes).min())
             bar.set_postfix(success=f"{row[4]:.2f}", crash=f"{row[5]:.2f}", sps=f"{steps_per_chunk / dt:.0f}")
             bar.refresh()
-            if chunk % checkpoint_every == 0:
+            if time.perf_counter() - last_save > checkpoint_every_s:
                 save(chunk)
+                last_save = time.perf_counter()
             if stop["signal"] is not None or (max_chunks is not None and chunk >= max_chunks):
                 stopped = stop["signal"] or "max_chunks"
                 save(chunk)

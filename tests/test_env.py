@@ -571,7 +571,7 @@ def test_no_nan_long_random_run():
     assert np.all(np.abs(tr["pose"][..., 2]) <= math.pi + 1e-6)
     np.testing.assert_array_equal(tr["pose"], tr["qpos"])
     assert not np.any(tr["start_crash"])  # the state the agent acts on is never inside a wall
-    assert np.all((tr["reward"] >= -30.0) & (tr["reward"] <= 20.0))
+    assert np.all((tr["reward"] >= env.config.r_crashed) & (tr["reward"] <= 20.0))
     assert np.all(tr["distance"] >= 0) and np.all(np.abs(tr["heading"]) <= math.pi + 1e-6)
     assert np.all((tr["count"] >= 0) & (tr["count"] < 40))
     # The run had both crashes and truncations, so auto-reset was exercised.

@@ -37,7 +37,7 @@ class EnvConfig:
     reward: str = "distance"
     """'distance' or 'orientation' shaping."""
     r_reached: float = 20.0
-    r_crashed: float = -30.0
+    r_crashed: float = -50.0
     eta_distance: float = 0.15
     """eta_1 [1/m] of 1 - exp(eta_1 * d)."""
     eta_orientation: float = 0.3
