@@ -258,3 +258,25 @@ def summarize(runs, config, window=100):
         out[k + "_mean"] = float(np.mean(out[k]))
         out[k + "_std"] = float(np.std(out[k]))
     return out
+
+
+def load_run(out: str, step: int | None = None):
+    """A trained run folder -> (trainer, runs, config, hypers, seed), restored from its checkpoint.
+
+    ``step`` picks a checkpoint (default: the latest). ``runs`` has the leading run (seed) axis.
+    """
+    import orbax.checkpoint as ocp
+
+    if not os.path.isfile(os.path.join(out, "config.json")):
+        raise ValueError(f"{out!r} is not a run folder: it holds no config.json.")
+    config, hypers, seed = load_config(out)
+    trainer = make_train(config)
+    R = config.num_seeds
+    hyp = {k: jnp.broadcast_to(jnp.float32(v), (R,)) for k, v in hypers.items()}
+    abstract = jax.eval_shape(trainer.init, jax.random.split(jax.random.PRNGKey(seed), R), hyp)
+    manager = ocp.CheckpointManager(os.path.abspath(os.path.join(out, "checkpoints")))
+    step = manager.latest_step() if step is None else step
+    if step is None:
+        raise ValueError(f"run folder {out!r} holds no checkpoint yet.")
+    runs = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    return trainer, runs, config, hypers, seed
