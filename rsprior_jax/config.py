@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from rsprior_jax.networks import MODALITIES
 from rsprior_jax.priors import DEFAULT_WEIGHTS, KINDS
 
-REPRESENTATIONS = ("priors", "true_pose", "end_to_end")
+REPRESENTATIONS = ("priors", "true_pose", "end_to_end", "autoencoder")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,7 +37,7 @@ class TrainConfig:
     chunk_steps: int = 100
     """Env steps per compiled chunk (the driver logs and checkpoints between chunks)."""
     representation: str = "priors"
-    """'priors' (State-Net trained by the priors), 'true_pose' (Q-Net on x, y, cos, sin of yaw), 'end_to_end' (State-Net trained by the TD loss)."""
+    """'priors' (State-Net trained by the priors), 'true_pose' (Q-Net on x, y, cos, sin of yaw), 'end_to_end' (State-Net trained by the TD loss), 'autoencoder' (State-Net + decoder trained by reconstruction MSE on the priors' schedule)."""
     prior_kind: str = "reward"
     """'reward' (reward-shaped priors) or 'action' (Jonschkowski & Brock 2015)."""
     modality: str = "camera+lidar"
@@ -58,7 +58,7 @@ class TrainConfig:
     state_update_steps: int = 300
     """Gradient steps of each State-Net update."""
     state_batch_size: int = 256
-    """Prior-loss minibatch B (B x B pairs)."""
+    """Prior-loss minibatch B (B x B pairs); for autoencoder, the reconstruction minibatch."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
 

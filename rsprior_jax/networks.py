@@ -1,8 +1,11 @@
-"""State-Net and Q-Net (Flax linen).
+"""State-Net, Q-Net and the autoencoder's decoder (Flax linen).
 
 State-Net: a camera branch (2 conv -> dense -> n) and a LiDAR branch (circular 1-D conv ->
 dense -> n) each predict an n-dimensional state; the two are concatenated (with the
 target's (x, y) in multi-target arenas) and a last dense layer gives the state.
+
+A leaf module: it imports no simulator, so a trained policy runs without MuJoCo
+(``rsprior_jax.policy``).
 """
 
 from __future__ import annotations
@@ -12,9 +15,9 @@ from typing import Sequence
 import flax.linen as nn
 import jax.numpy as jnp
 
-from rsprior_jax.sim.sensors import LIDAR_MAX_RANGE
-
 MODALITIES = ("camera+lidar", "camera", "lidar")
+# Equal to rsprior_jax.sim.sensors.LIDAR_MAX_RANGE (tested); repeated so this module needs no simulator.
+LIDAR_MAX_RANGE = 3.5  # m
 
 
 class CameraBranch(nn.Module):
@@ -35,11 +38,12 @@ class CameraBranch(nn.Module):
 class LidarBranch(nn.Module):
     state_dim: int
     hidden: int = 64
+    max_range: float = LIDAR_MAX_RANGE
 
     @nn.compact
     def __call__(self, ranges):
         """ranges [B, n_beams] float32 metres -> [B, n]."""
-        x = (ranges / LIDAR_MAX_RANGE)[..., None]
+        x = (ranges / self.max_range)[..., None]
         # The scan is a ring: beam 0 and beam n-1 are neighbours.
         x = nn.relu(nn.Conv(8, (7,), strides=(2,), padding="CIRCULAR", name="conv")(x))
         x = x.reshape(x.shape[0], -1)
@@ -51,6 +55,7 @@ class StateNet(nn.Module):
     state_dim: int
     modality: str = "camera+lidar"
     hidden: int = 64
+    lidar_max_range: float = LIDAR_MAX_RANGE
 
     @nn.compact
     def __call__(self, camera, lidar, target=None):
@@ -61,7 +66,7 @@ class StateNet(nn.Module):
         if "camera" in self.modality:
             parts.append(CameraBranch(self.state_dim, self.hidden, name="camera")(camera))
         if "lidar" in self.modality:
-            parts.append(LidarBranch(self.state_dim, self.hidden, name="lidar")(lidar))
+            parts.append(LidarBranch(self.state_dim, self.hidden, self.lidar_max_range, name="lidar")(lidar))
         if target is not None:
             parts.append(target)
         return nn.Dense(self.state_dim, name="fuse")(jnp.concatenate(parts, -1))
@@ -78,3 +83,48 @@ class QNet(nn.Module):
         for i, h in enumerate(self.hidden):
             x = nn.relu(nn.Dense(h, name=f"hidden{i}")(x))
         return nn.Dense(self.num_actions, name="q")(x)
+
+
+def pose_features(pose):
+    """The true-pose baseline's Q-Net input: pose [B, 3] (x, y, yaw) -> [B, 4] (x, y, cos yaw, sin yaw)."""
+    return jnp.concatenate([pose[:, :2], jnp.cos(pose[:, 2:]), jnp.sin(pose[:, 2:])], -1)
+
+
+class Decoder(nn.Module):
+    """The autoencoder's decoder: state [B, n] -> reconstructions of the modality's sensors.
+
+    Returns {"camera": [B, H, W, 3] in [0, 1], "lidar": [B, n_beams] in [0, 1] (range / max range)},
+    with only the keys of ``modality``.
+    """
+
+    image_shape: tuple  # (H, W)
+    n_beams: int
+    modality: str = "camera+lidar"
+    hidden: int = 64
+
+    @nn.compact
+    def __call__(self, state):
+        out = {}
+        if "camera" in self.modality:
+            H, W = self.image_shape
+            h, w = -(-H // 4), -(-W // 4)  # two stride-2 up-convolutions, cropped to H x W
+            x = nn.relu(nn.Dense(self.hidden, name="camera_dense")(state))
+            x = nn.relu(nn.Dense(h * w * 32, name="camera_grid")(x)).reshape(-1, h, w, 32)
+            x = nn.relu(nn.ConvTranspose(16, (3, 3), strides=(2, 2), name="camera_up1")(x))
+            x = nn.ConvTranspose(3, (5, 5), strides=(2, 2), name="camera_up2")(x)
+            out["camera"] = nn.sigmoid(x[:, :H, :W])
+        if "lidar" in self.modality:
+            x = nn.relu(nn.Dense(self.hidden, name="lidar_dense")(state))
+            out["lidar"] = nn.sigmoid(nn.Dense(self.n_beams, name="lidar_out")(x))
+        return out
+
+
+def reconstruction_loss(recon, camera, lidar, lidar_max_range=LIDAR_MAX_RANGE):
+    """Sum over the reconstructed sensors of the mean squared error in [0, 1] units.
+
+    recon: ``Decoder`` output; camera [B, H, W, 3] uint8 (target: camera / 255);
+    lidar [B, n_beams] metres (target: lidar / max range). Each sensor's MSE is a mean over
+    its elements, so image and scan weigh alike whatever their sizes.
+    """
+    targets = {"camera": camera.astype(jnp.float32) / 255.0, "lidar": lidar / lidar_max_range}
+    return sum(jnp.mean(jnp.square(recon[k] - targets[k])) for k in sorted(recon))

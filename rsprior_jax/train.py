@@ -6,7 +6,8 @@ axis. One lockstep step of every run is:
 
     epsilon-greedy act -> vmap(env.step) -> replay insert -> DDQN update(s)
     -> (when the run has completed its next K episodes) a State-Net update of E steps
-       on replay data with the prior loss.
+       on replay data with the prior loss (or, for ``representation="autoencoder"``,
+       the reconstruction loss of State-Net + decoder).
 
 The State-Net update sits behind a scalar ``lax.cond`` (any run due?) and a per-run
 ``lax.cond`` inside a ``lax.map`` over runs, so it costs nothing on the steps where no
@@ -27,9 +28,11 @@ from flax import struct
 from rsprior_jax import buffer, ddqn, priors
 from rsprior_jax.config import TrainConfig
 from rsprior_jax.envs import EnvState, NavEnv, make
-from rsprior_jax.networks import QNet, StateNet
+from rsprior_jax.networks import Decoder, QNet, StateNet, pose_features, reconstruction_loss
+from rsprior_jax.sim.sensors import LIDAR_MAX_RANGE
 
 LOG_FIELDS = ("return", "length", "reached", "crashed", "env_step")
+PRIOR_TERMS = ("temporal_coherence", "proportionality", "causality", "repeatability", "regularisation", "total")
 
 
 @struct.dataclass
@@ -41,7 +44,9 @@ class RunState:
     q_params: Any
     q_target: Any
     q_opt: Any
-    s_params: Any  # State-Net (unused for true_pose)
+    # State-Net variables (unused for true_pose). For autoencoder they also hold the decoder's
+    # params as collection "decoder": one optimiser covers both, and state_net.apply ignores it.
+    s_params: Any
     s_target: Any  # State-Net target copy (end_to_end only; else equal to s_params)
     s_opt: Any
     key: jax.Array
@@ -52,7 +57,7 @@ class RunState:
     state_updates: jax.Array  # [] int32
     next_state_update: jax.Array  # [] int32 episode count that triggers the next update
     episode_log: dict  # LOG_FIELDS -> [episodes]
-    prior_terms: dict  # last State-Net update's loss terms
+    prior_terms: dict  # PRIOR_TERMS -> last State-Net update's loss terms (autoencoder: all in "total")
 
 
 def _adam(learning_rate):
@@ -66,9 +71,12 @@ class Trainer:
     init: Callable  # (keys [R], hypers {k: [R]}) -> RunState [R]
     chunk: Callable  # RunState [R] -> (RunState [R], metrics {k: [R]}), jitted, donates its input
     evaluate: Callable  # (RunState [R], key) -> {k: [R]}
-    policy_features: Callable
+    policy_features: Callable  # (s_params, obs, pose, target) -> Q-Net input [B, n]
     state_net: StateNet
     q_net: QNet
+    state_loss: Callable  # (s_params, batch, hypers) -> (loss, terms); batch from sample_state_batch
+    sample_state_batch: Callable  # (replay, key) -> a State-Net training minibatch
+    state_update: Callable  # (s_params, s_opt, replay, key, hypers) -> (s_params, s_opt, terms): one run's E steps
 
 
 def make_train(config: TrainConfig) -> Trainer:
@@ -77,16 +85,17 @@ def make_train(config: TrainConfig) -> Trainer:
     multi = env.num_targets > 1
     N, R = config.num_envs, config.num_seeds
     rep = config.representation
-    state_net = StateNet(config.state_dim, config.modality, config.hidden)
+    state_net = StateNet(config.state_dim, config.modality, config.hidden, LIDAR_MAX_RANGE)
     q_net = QNet(env.num_actions, tuple(config.q_hidden))
     obs_spec = env.observation_spec()
+    decoder = Decoder(obs_spec["camera"].shape[:2], obs_spec["lidar"].shape[0], config.modality, config.hidden)
     q_tx = optax.inject_hyperparams(_adam)(learning_rate=1e-3)
     s_tx = optax.inject_hyperparams(_adam)(learning_rate=1e-3)
 
     def features(s_params, obs, pose, target):
         """Q-Net input [B, n] from observations (or the true pose for the baseline)."""
         if rep == "true_pose":
-            return jnp.concatenate([pose[:, :2], jnp.cos(pose[:, 2:]), jnp.sin(pose[:, 2:])], -1)
+            return pose_features(pose)
         return state_net.apply(s_params, obs["camera"], obs["lidar"], target if multi else None)
 
     def q_values(q_params, feats, target):
@@ -105,6 +114,8 @@ def make_train(config: TrainConfig) -> Trainer:
         tgt1 = env_state.target[:1]
         s_params = state_net.init(k_s, obs1["camera"], obs1["lidar"], tgt1 if multi else None)
         feats = features(s_params, obs1, env_state.info["pose"][:1], tgt1)
+        if rep == "autoencoder":  # fold_in keeps the other representations' key streams as they were
+            s_params = {**s_params, "decoder": decoder.init(jax.random.fold_in(k_s, 1), feats)["params"]}
         q_params = q_net.init(k_q, feats, tgt1 if multi else None)
         q_opt = q_tx.init(q_params if rep != "end_to_end" else (s_params, q_params))
         q_opt.hyperparams["learning_rate"] = hypers["lr_q"]
@@ -113,8 +124,7 @@ def make_train(config: TrainConfig) -> Trainer:
         i0 = jnp.zeros((), jnp.int32)
         log = {f: jnp.zeros((config.episodes,), jnp.int32 if f in ("length", "env_step") else jnp.float32)
                for f in LOG_FIELDS}
-        prior_terms = {k: jnp.zeros((), jnp.float32) for k in
-                       ("temporal_coherence", "proportionality", "causality", "repeatability", "regularisation", "total")}
+        prior_terms = {k: jnp.zeros((), jnp.float32) for k in PRIOR_TERMS}
         return RunState(env=env_state, replay=buffer.init(transition_example(), N, config.buffer_capacity),
                         q_params=q_params, q_target=q_params, q_opt=q_opt, s_params=s_params, s_target=s_params,
                         s_opt=s_opt, key=k_run, hypers=hypers, env_steps=i0, q_updates=i0, episodes=i0,
@@ -198,24 +208,36 @@ def make_train(config: TrainConfig) -> Trainer:
                    "td_loss_sum": sum(losses), "td_updates": active.astype(jnp.float32) * config.updates_per_step}
         return run, metrics
 
-    def state_update_one(s_params, s_opt, replay, key, hypers):
-        """E gradient steps of the prior loss on consecutive replay pairs."""
-        tol_change, tol_diff = hypers["reward_change_tol"], hypers["reward_diff_tol"]
-        weights = {k: hypers[k] for k in priors.DEFAULT_WEIGHTS}
+    def sample_state_batch(replay, key):
+        """Priors: consecutive replay pairs (first, second); autoencoder: uniform transitions."""
+        if rep == "autoencoder":
+            return buffer.sample(replay, key, config.state_batch_size)
+        return buffer.sample_consecutive(replay, key, config.state_batch_size)
 
-        def loss_fn(p, first, second):
-            valid = ~(first["terminated"] | first["truncated"])
-            tgt = first["target"] if multi else None
-            s = state_net.apply(p, first["obs"]["camera"], first["obs"]["lidar"], tgt)
-            s_next = state_net.apply(p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt)
-            losses = priors.prior_losses(s, s_next, first["reward"], second["reward"], first["action"], valid,
-                                         config.prior_kind, tol_change, tol_diff)
-            return priors.total_loss(losses, weights, p)
+    def state_loss(p, batch, hypers):
+        """The State-Net's training loss on a ``sample_state_batch`` batch -> (loss, PRIOR_TERMS terms)."""
+        if rep == "autoencoder":
+            obs = batch["obs"]
+            s = state_net.apply(p, obs["camera"], obs["lidar"], batch["target"] if multi else None)
+            recon = decoder.apply({"params": p["decoder"]}, s)
+            loss = reconstruction_loss(recon, obs["camera"], obs["lidar"], LIDAR_MAX_RANGE)
+            return loss, {k: loss if k == "total" else jnp.zeros_like(loss) for k in PRIOR_TERMS}
+        first, second = batch
+        valid = ~(first["terminated"] | first["truncated"])
+        tgt = first["target"] if multi else None
+        s = state_net.apply(p, first["obs"]["camera"], first["obs"]["lidar"], tgt)
+        s_next = state_net.apply(p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt)
+        losses = priors.prior_losses(s, s_next, first["reward"], second["reward"], first["action"], valid,
+                                     config.prior_kind, hypers["reward_change_tol"], hypers["reward_diff_tol"])
+        return priors.total_loss(losses, {k: hypers[k] for k in priors.DEFAULT_WEIGHTS}, p)
+
+    def state_update_one(s_params, s_opt, replay, key, hypers):
+        """E gradient steps of the State-Net loss, each on a fresh replay minibatch."""
 
         def one(carry, k):
             p, opt = carry
-            first, second = buffer.sample_consecutive(replay, k, config.state_batch_size)
-            (_, terms), grads = jax.value_and_grad(loss_fn, has_aux=True)(p, first, second)
+            batch = sample_state_batch(replay, k)
+            (_, terms), grads = jax.value_and_grad(state_loss, has_aux=True)(p, batch, hypers)
             updates, opt = s_tx.update(grads, opt, p)
             return (optax.apply_updates(p, updates), opt), terms
 
@@ -244,7 +266,7 @@ def make_train(config: TrainConfig) -> Trainer:
 
     def step(runs, _):
         runs, metrics = jax.vmap(act_and_learn)(runs)
-        if rep == "priors":
+        if rep in ("priors", "autoencoder"):
             runs = maybe_state_update(runs)
         return runs, metrics
 
@@ -285,4 +307,5 @@ def make_train(config: TrainConfig) -> Trainer:
         return jax.vmap(evaluate_one)(runs, jax.random.split(key, R))
 
     return Trainer(config=config, env=env, init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0),
-                   evaluate=jax.jit(evaluate), policy_features=features, state_net=state_net, q_net=q_net)
+                   evaluate=jax.jit(evaluate), policy_features=features, state_net=state_net, q_net=q_net,
+                   state_loss=state_loss, sample_state_batch=sample_state_batch, state_update=state_update_one)
