@@ -1,0 +1,462 @@
+"""Grid search over dynamic hyperparameters (the prior-loss weights, or any of ``DEFAULT_HYPERS``).
+
+    python -m rsprior_jax.sweep --env env1 --preset tiny --seeds 3 --out DIR \\
+        --grid 'w_temporal=1,3 w_proportionality=5,15 w_causality=5,15 w_repeatability=5,15 w_reg=3'
+
+Every (grid point, seed) is one run of the training program. The runs are trained as one
+compiled program: the hyperparameters are dynamic arguments with a leading run axis, so a
+chunk of runs is one ``vmap`` and the grid never recompiles. Runs are split into chunks that
+fit device memory (size from the state's exact byte count, overridable), and each chunk's
+run axis is sharded over all devices (``shard_map`` over a 1-D ``Mesh``; every device trains
+its own runs, no communication). Several hosts join through ``jax.distributed``
+(``--distributed``; the usual coordinator environment variables).
+
+Run r is grid point ``r // seeds`` with seed ``r % seeds``; its key depends on the seed
+index only (``fold_in(PRNGKey(base_seed), seed)``), so the grid points of one seed share
+initialisation and exploration noise (a paired comparison), and a run's results do not
+depend on the chunk it landed in or the number of devices.
+
+Sweep folder::
+
+    sweep.json        the arguments (a rerun must match them; then finished runs are skipped)
+    runs/run_NNNNN.json   one file per finished run (written atomically when its chunk ends)
+    inflight/         orbax checkpoint of the chunk in flight, written on SIGINT/SIGTERM
+    results.csv       one row per (grid point, seed)
+    summary.md        grid points ranked by mean success (+- std over seeds), best weights named
+    heatmap.png       mean success over two grid axes (other axes averaged)
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import itertools
+import json
+import math
+import os
+import signal
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+from rsprior_jax import config as C
+from rsprior_jax.runner import TrainingError, _atomic_write, _csv_text
+from rsprior_jax.train import LOG_FIELDS, make_train
+
+RESULT_COLUMNS = ("point", "seed", "success_rate", "crash_ratio", "mean_return", "return_auc", "episodes",
+                  "diverged", "chunk", "chunk_runs", "chunk_wall_s", "wall_s_per_run")
+WINDOW = 100  # final success / crash / return: over each run's last WINDOW training episodes
+
+
+def parse_grid(text: str | list[str]) -> dict[str, list[float]]:
+    """'name=v1,v2 name2=v3' -> {name: [v1, v2], name2: [v3]}; names from ``config.DEFAULT_HYPERS``."""
+    items = " ".join(text).split() if isinstance(text, (list, tuple)) else str(text).split()
+    if not items:
+        raise ValueError("the grid is empty; give it as 'w_causality=5,15 w_repeatability=5,15'.")
+    grid = {}
+    for item in items:
+        name, sep, values = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"grid axis {item!r} must look like name=v1,v2,...")
+        if name not in C.DEFAULT_HYPERS:
+            raise ValueError(f"unknown grid name {name!r}; allowed: {', '.join(C.DEFAULT_HYPERS)}.")
+        if name in grid:
+            raise ValueError(f"grid name {name!r} is given twice.")
+        parts = [v for v in values.split(",") if v.strip()]
+        if not parts:
+            raise ValueError(f"grid axis {name!r} has no values; give them as {name}=v1,v2.")
+        vals = []
+        for v in parts:
+            try:
+                x = float(v)
+            except ValueError:
+                raise ValueError(f"grid value {name}={v!r} is not a number.") from None
+            if not math.isfinite(x) or x < 0:
+                raise ValueError(f"grid value {name}={v} is invalid; values must be finite numbers >= 0.")
+            vals.append(x)
+        C.hypers(**{name: max(vals)})  # range checks (eps, gamma in [0, 1])
+        grid[name] = vals
+    return grid
+
+
+def grid_points(grid: dict[str, list[float]]) -> list[dict[str, float]]:
+    """The Cartesian product, first axis slowest."""
+    names = list(grid)
+    return [dict(zip(names, combo)) for combo in itertools.product(*(grid[n] for n in names))]
+
+
+def _tree_bytes(tree) -> int:
+    return sum(int(np.prod(x.shape)) * x.dtype.itemsize for x in jax.tree_util.tree_leaves(tree))
+
+
+def bytes_per_run(config: C.TrainConfig) -> int:
+    """Exact size of one run's training state (replay, nets, optimisers, env, log), no compile."""
+    trainer = make_train(config.replace(num_seeds=1))
+    hyp = {k: jax.ShapeDtypeStruct((1,), jnp.float32) for k in C.DEFAULT_HYPERS}
+    keys = jax.ShapeDtypeStruct((1, 2), jnp.uint32)
+    return _tree_bytes(jax.eval_shape(trainer.init, keys, hyp))
+
+
+def device_budget_bytes() -> int:
+    """Memory one device may give the sweep: its allocator limit, or a quarter of host RAM on CPU."""
+    stats = jax.local_devices()[0].memory_stats() or {}
+    if "bytes_limit" in stats:
+        return int(stats["bytes_limit"] - stats.get("bytes_in_use", 0))
+    ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return ram // 4 // max(1, jax.local_device_count())
+
+
+# The live set of a chunk is about this many copies of the state: the donated input and its
+# output share buffers, but the replay sample gathers, the State-Net update's batch and XLA's
+# scan carries add temporaries. Measured on the GPU: see BENCHMARKS.md.
+MEMORY_FACTOR = 3.0
+
+
+def auto_chunk_size(config, total_runs, n_devices, budget=None) -> int:
+    """Runs per chunk: what fits MEMORY_FACTOR x the state on each device, a multiple of n_devices."""
+    per_run = bytes_per_run(config) * MEMORY_FACTOR
+    budget = device_budget_bytes() if budget is None else budget
+    per_device = max(1, int(budget // per_run))
+    need = math.ceil(total_runs / n_devices)
+    return min(per_device, need) * n_devices
+
+
+@dataclasses.dataclass
+class Sweep:
+    """A planned sweep: static config, base hyperparameters, the grid and the seed count."""
+
+    config: C.TrainConfig
+    base_hypers: dict
+    grid: dict
+    seeds: int
+    base_seed: int = 0
+
+    @property
+    def points(self):
+        return grid_points(self.grid)
+
+    @property
+    def num_runs(self):
+        return len(self.points) * self.seeds
+
+    def run_hypers(self, r):
+        return {**{k: float(v) for k, v in self.base_hypers.items()}, **self.points[r // self.seeds]}
+
+    def manifest(self, chunk_size):
+        return {"config": dataclasses.asdict(self.config), "base_hypers": {k: float(v) for k, v in self.base_hypers.items()},
+                "grid": self.grid, "seeds": self.seeds, "base_seed": self.base_seed, "chunk_size": chunk_size}
+
+
+def _mesh():
+    return Mesh(np.array(jax.devices()), ("runs",))
+
+
+def _global(mesh, array):
+    """A host array -> a global array sharded on its leading (run) axis (works on several hosts)."""
+    sharding = NamedSharding(mesh, P("runs"))
+    return jax.make_array_from_callback(array.shape, sharding, lambda idx: array[idx])
+
+
+def _to_host(x):
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+        return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+    return np.asarray(x)
+
+
+def _compiled(trainer, mesh):
+    spec = P("runs")
+    init = jax.jit(jax.shard_map(trainer.init, mesh=mesh, in_specs=(spec, spec), out_specs=spec, check_vma=False))
+    chunk = jax.jit(jax.shard_map(trainer.chunk, mesh=mesh, in_specs=(spec,), out_specs=(spec, spec), check_vma=False),
+                    donate_argnums=0)
+    return init, chunk
+
+
+def run_results(log, episodes, window=WINDOW):
+    """Per-run outcome from the episode log {field: [R, budget]} and completed counts [R]."""
+    out = []
+    for r in range(len(episodes)):
+        n = int(episodes[r])
+        ret, reached, crashed = log["return"][r, :n], log["reached"][r, :n], log["crashed"][r, :n]
+        lo = max(0, n - window)
+        out.append({"success_rate": float(reached[lo:].mean()) if n else float("nan"),
+                    "crash_ratio": float(crashed[lo:].mean()) if n else float("nan"),
+                    "mean_return": float(ret[lo:].mean()) if n else float("nan"),
+                    # Area under the per-episode return curve, per episode (the mean return over training).
+                    "return_auc": float(ret.mean()) if n else float("nan"),
+                    "episodes": n})
+    return out
+
+
+def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: bool = False, progress: bool = True,
+              max_chunks: int | None = None, log=lambda msg: print(msg, flush=True)) -> list[dict]:
+    """Train every run of `sweep` into folder `out` (resuming what is there); returns results.csv rows.
+
+    ``max_chunks`` stops after that many chunks of this call, as an interruption would.
+    """
+    import orbax.checkpoint as ocp
+    from tqdm import tqdm
+
+    mesh = _mesh()
+    D = mesh.size
+    lead = jax.process_index() == 0
+    total = sweep.num_runs
+    manifest_path = os.path.join(out, "sweep.json")
+    if os.path.isfile(manifest_path) and not overwrite:
+        with open(manifest_path) as f:
+            old = json.load(f)
+        if chunk_size is None:
+            chunk_size = old["chunk_size"]
+        mine = json.loads(json.dumps(sweep.manifest(old["chunk_size"])))
+        if mine != old:
+            raise TrainingError(f"sweep folder {out!r} holds a different sweep (other grid, seeds or config); "
+                                "use another --out or pass --overwrite.")
+    else:
+        if os.path.exists(out) and os.listdir(out):
+            if not overwrite:
+                raise TrainingError(f"sweep folder {out!r} is not empty and holds no sweep; pass --overwrite to replace it.")
+            if lead:
+                import shutil
+                shutil.rmtree(out)
+        if chunk_size is None:
+            chunk_size = auto_chunk_size(sweep.config, total, D)
+    if chunk_size < 1 or chunk_size % D:
+        raise ValueError(f"chunk size {chunk_size} is invalid; it must be a positive multiple of the device count {D}.")
+    try:
+        os.makedirs(os.path.join(out, "runs"), exist_ok=True)
+    except OSError as e:
+        raise TrainingError(f"sweep folder {out!r} is not writable: {e.strerror}.") from None
+    if lead:
+        _atomic_write(manifest_path, json.dumps(sweep.manifest(chunk_size), indent=2))
+
+    def run_file(r):
+        return os.path.join(out, "runs", f"run_{r:05d}.json")
+
+    todo = [r for r in range(total) if not os.path.isfile(run_file(r))]
+    chunks = [todo[i:i + chunk_size] for i in range(0, len(todo), chunk_size)]
+    if len(todo) < total:
+        log(f"resuming {out}: {total - len(todo)} of {total} runs done, {len(chunks)} chunk(s) to go")
+    trainer = make_train(sweep.config.replace(num_seeds=chunk_size // D))
+    init, chunk_fn = _compiled(trainer, mesh)
+    chunk_limit = math.ceil(sweep.config.episodes / sweep.config.num_envs * trainer.env.config.max_steps
+                            / sweep.config.chunk_steps) + 1
+    manager = ocp.CheckpointManager(os.path.abspath(os.path.join(out, "inflight")),
+                                    options=ocp.CheckpointManagerOptions(max_to_keep=1, create=True))
+    inflight_path = os.path.join(out, "inflight.json")
+    stop = {"signal": None}
+    handlers = {s: signal.signal(s, lambda signum, _f: stop.__setitem__("signal", signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    bar = tqdm(total=total, initial=total - len(todo), desc="sweep runs", unit="run", disable=not progress or not lead,
+               dynamic_ncols=True)
+    try:
+        for n_chunk, members in enumerate(chunks):
+            padded = members + [members[-1]] * (chunk_size - len(members))  # one compiled shape for every chunk
+            keys = np.stack([np.asarray(jax.random.fold_in(jax.random.PRNGKey(sweep.base_seed), r % sweep.seeds))
+                             for r in padded])
+            hyp = {k: np.array([sweep.run_hypers(r)[k] for r in padded], np.float32) for k in C.DEFAULT_HYPERS}
+            log(f"chunk {n_chunk + 1}/{len(chunks)}: training runs {members[0]}..{members[-1]}")
+            t0 = time.perf_counter()
+            runs = init(_global(mesh, keys), {k: _global(mesh, v) for k, v in hyp.items()})
+            steps, elapsed = 0, 0.0
+            if os.path.isfile(inflight_path) and manager.latest_step() is not None:
+                with open(inflight_path) as f:
+                    info = json.load(f)
+                if info["members"] == members:
+                    steps, elapsed = manager.latest_step(), info["elapsed_s"]
+                    abstract = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), runs)
+                    runs = manager.restore(steps, args=ocp.args.StandardRestore(abstract))
+                    log(f"continuing the interrupted chunk of runs {members[0]}..{members[-1]} at chunk step {steps}")
+            while steps < chunk_limit and _to_host(runs.episodes).min() < sweep.config.episodes:
+                runs, _ = chunk_fn(runs)
+                steps += 1
+                if stop["signal"] is not None:
+                    break
+            jax.block_until_ready(runs.episodes)
+            wall = elapsed + time.perf_counter() - t0
+            if stop["signal"] is not None:
+                manager.save(steps, args=ocp.args.StandardSave(runs), force=True)
+                manager.wait_until_finished()
+                if lead:
+                    _atomic_write(inflight_path, json.dumps({"members": members, "elapsed_s": wall}))
+                log(f"stopped by signal {stop['signal']}; the chunk in flight is saved. Rerun the same command to continue.")
+                break
+            episodes = _to_host(runs.episodes)
+            eplog = {f: _to_host(runs.episode_log[f]) for f in LOG_FIELDS}
+            finite = np.ones(chunk_size, bool)
+            for leaf in jax.tree_util.tree_leaves((runs.q_params, runs.s_params)):
+                finite &= np.isfinite(_to_host(leaf)).reshape(chunk_size, -1).all(1)
+            if lead:
+                for i, (r, res) in enumerate(zip(members, run_results(eplog, episodes))):
+                    res.update(point=r // sweep.seeds, seed=r % sweep.seeds, diverged=bool(not finite[i]),
+                               chunk=n_chunk, chunk_runs=len(members), chunk_wall_s=wall, wall_s_per_run=wall / len(members),
+                               hypers=sweep.run_hypers(r))
+                    _atomic_write(run_file(r), json.dumps(res))
+                if os.path.isfile(inflight_path):
+                    os.remove(inflight_path)
+            bar.update(len(members))
+            if max_chunks is not None and n_chunk + 1 >= max_chunks and n_chunk + 1 < len(chunks):
+                log(f"stopped after {max_chunks} chunk(s); rerun the same command to continue.")
+                break
+    finally:
+        bar.close()
+        for s, h in handlers.items():
+            signal.signal(s, h)
+    done = [r for r in range(total) if os.path.isfile(run_file(r))]
+    if len(done) < total:
+        return []
+    return write_report(sweep, out) if lead else []
+
+
+def write_report(sweep: Sweep, out: str, heatmap_axes: tuple[str, str] | None = None) -> list[dict]:
+    """results.csv, summary.md and heatmap.png from the per-run files."""
+    names = list(sweep.grid)
+    rows = []
+    for r in range(sweep.num_runs):
+        with open(os.path.join(out, "runs", f"run_{r:05d}.json")) as f:
+            res = json.load(f)
+        rows.append({**{n: res["hypers"][n] for n in names}, **{c: res[c] for c in RESULT_COLUMNS}})
+    columns = (*names, *RESULT_COLUMNS)
+    _atomic_write(os.path.join(out, "results.csv"), _csv_text(columns, [[row[c] for c in columns] for row in rows]))
+
+    points = sweep.points
+    stats = []
+    for p, point in enumerate(points):
+        mine = [row for row in rows if row["point"] == p]
+        agg = {k: (float(np.mean([m[k] for m in mine])), float(np.std([m[k] for m in mine])))
+               for k in ("success_rate", "crash_ratio", "mean_return", "return_auc")}
+        stats.append((p, point, agg, sum(m["diverged"] for m in mine)))
+    ranked = sorted(stats, key=lambda s: (-s[2]["success_rate"][0], s[2]["crash_ratio"][0], -s[2]["return_auc"][0]))
+    fmt = lambda ms: f"{ms[0]:.3f} +- {ms[1]:.3f}"
+    lines = [f"# Sweep on {sweep.config.env}: {len(points)} grid points x {sweep.seeds} seeds", "",
+             f"Ranked by mean success rate over each run's last {WINDOW} training episodes (ties: lower crash ratio, "
+             "higher return AUC); +- is the std over seeds. Return AUC is the mean episode return over all of a "
+             "run's training episodes.", "",
+             "| rank | " + " | ".join(names) + " | success | crash | return (last) | return AUC | diverged |",
+             "| ---: | " + " | ".join("---:" for _ in names) + " | ---: | ---: | ---: | ---: | ---: |"]
+    for rank, (p, point, agg, div) in enumerate(ranked, 1):
+        lines.append(f"| {rank} | " + " | ".join(f"{point[n]:g}" for n in names) + " | " +
+                     " | ".join(fmt(agg[k]) for k in ("success_rate", "crash_ratio", "mean_return", "return_auc")) +
+                     f" | {div} |")
+    best = ranked[0][1]
+    lines += ["", "Best weights: " + ", ".join(f"{n}={best[n]:g}" for n in names) +
+              f" (success {fmt(ranked[0][2]['success_rate'])}).",
+              "", f"Wall time: {sum(set(row['chunk_wall_s'] for row in rows)):.1f} s of chunk time on "
+              f"{jax.device_count()} x {jax.devices()[0].device_kind}."]
+    _atomic_write(os.path.join(out, "summary.md"), "\n".join(lines) + "\n")
+    _heatmap(sweep, stats, os.path.join(out, "heatmap.png"), heatmap_axes)
+    return rows
+
+
+def _heatmap(sweep, stats, png, axes=None):
+    """Mean success over two grid axes (others averaged); one axis gives a bar chart."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    varying = [n for n in sweep.grid if len(sweep.grid[n]) > 1]
+    axes = tuple(axes) if axes else tuple(varying[:2])
+    for a in axes:
+        if a not in sweep.grid:
+            raise ValueError(f"heat-map axis {a!r} is not a grid name; use two of {', '.join(sweep.grid)}.")
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    if len(axes) == 2:
+        xs, ys = sweep.grid[axes[0]], sweep.grid[axes[1]]
+        z = np.zeros((len(ys), len(xs)))
+        for i, yv in enumerate(ys):
+            for j, xv in enumerate(xs):
+                z[i, j] = np.mean([a["success_rate"][0] for _, pt, a, _ in stats if pt[axes[0]] == xv and pt[axes[1]] == yv])
+        im = ax.imshow(z, origin="lower", cmap="viridis", vmin=0, vmax=1, aspect="auto")
+        ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs])
+        ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys])
+        ax.set_xlabel(axes[0])
+        ax.set_ylabel(axes[1])
+        for i in range(len(ys)):
+            for j in range(len(xs)):
+                ax.text(j, i, f"{z[i, j]:.2f}", ha="center", va="center", color="w" if z[i, j] < 0.6 else "k")
+        fig.colorbar(im, label=f"success rate (last {WINDOW} episodes)")
+    else:
+        name = axes[0] if axes else next(iter(sweep.grid))
+        vals = sweep.grid[name]
+        means = [np.mean([a["success_rate"][0] for _, pt, a, _ in stats if pt[name] == v]) for v in vals]
+        ax.bar([f"{v:g}" for v in vals], means)
+        ax.set_xlabel(name)
+        ax.set_ylabel(f"success rate (last {WINDOW} episodes)")
+        ax.set_ylim(0, 1)
+    ax.set_title(f"{sweep.config.env}: mean success over seeds")
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    from rsprior_jax.__main__ import _pairs
+
+    p = argparse.ArgumentParser(prog="python -m rsprior_jax.sweep", description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="env1", help="registered arena name or path of an arena MJCF")
+    p.add_argument("--preset", default="default", help="config preset: default (GPU) or tiny (CPU)")
+    p.add_argument("--grid", nargs="+", required=True, metavar="NAME=V1,V2",
+                   help="grid axes, e.g. 'w_causality=5,15 w_repeatability=5,15'")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per grid point")
+    p.add_argument("--seed", type=int, default=0, help="base random seed")
+    p.add_argument("--episodes", type=int, default=None, help="episode budget per run")
+    p.add_argument("--out", required=True, help="sweep folder")
+    p.add_argument("--chunk-size", type=int, default=None, help="runs per compiled chunk (default: from a memory estimate)")
+    p.add_argument("--overwrite", action="store_true", help="replace the sweep folder")
+    p.add_argument("--set", nargs="*", metavar="NAME=VALUE", help="static config fields")
+    p.add_argument("--env-set", nargs="*", metavar="NAME=VALUE", help="env options")
+    p.add_argument("--hyper", nargs="*", metavar="NAME=VALUE", help="base dynamic hyperparameters")
+    p.add_argument("--heatmap", default=None, metavar="X,Y", help="the two grid axes of heatmap.png")
+    p.add_argument("--distributed", action="store_true", help="call jax.distributed.initialize() first (several hosts)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    try:
+        from rsprior_jax import envs
+        jax.config.update("jax_compilation_cache_dir",
+                          os.environ.get("RSPRIOR_JAX_CACHE", os.path.expanduser("~/.cache/rsprior_jax/xla")))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        grid = parse_grid(args.grid)
+        if args.seeds < 1:
+            raise ValueError(f"--seeds {args.seeds} is invalid; it must be a positive integer.")
+        heat = tuple(args.heatmap.split(",")) if args.heatmap else None
+        if heat and (len(heat) != 2 or any(a not in grid for a in heat)):
+            raise ValueError(f"--heatmap {args.heatmap!r} must name two grid axes, e.g. {','.join(list(grid)[:2])}.")
+        if args.distributed:
+            jax.distributed.initialize()
+        envs.arena_path(args.env)
+        overrides = _pairs(args.set, "--set option")
+        env_over = dict(C.preset(args.preset).env_overrides)
+        env_over.update(_pairs(args.env_set, "--env-set option"))
+        envs.env_config(**env_over)
+        overrides.update(env=args.env, env_overrides=tuple(sorted(env_over.items())))
+        if args.episodes is not None:
+            overrides["episodes"] = args.episodes
+        cfg = C.preset(args.preset, **overrides)
+        base = {k: float(v) for k, v in C.hypers(**_pairs(args.hyper, "--hyper option")).items()}
+        sweep = Sweep(cfg, base, grid, args.seeds, args.seed)
+        t0 = time.perf_counter()
+        rows = run_sweep(sweep, args.out, chunk_size=args.chunk_size, overwrite=args.overwrite,
+                         progress=not args.no_progress, max_chunks=args.max_chunks)
+        if rows:
+            if heat:
+                write_report(sweep, args.out, heat)
+            print(f"sweep folder: {args.out} ({len(rows)} runs, {time.perf_counter() - t0:.1f} s)")
+            with open(os.path.join(args.out, "summary.md")) as f:
+                print(next(line for line in f if line.startswith("Best weights")).strip())
+        return 0
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except TrainingError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
