@@ -1,5 +1,7 @@
 """Command line: ``python -m rsprior_jax train --env env3 [--preset tiny] [--seeds N] [--out DIR]``.
 
+``python -m rsprior_jax export RUN_DIR OUT_FILE [--seed-index I]`` writes one run's policy file.
+
 Every bad input ends in one sentence on stderr and exit status 2, never a traceback.
 """
 
@@ -79,6 +81,22 @@ def _cmd_train(args):
     return _report(summary, out)
 
 
+def _export_parser(sub):
+    p = sub.add_parser("export", help="write one trained run's State-Net + Q-Net to a portable policy file")
+    p.add_argument("run_dir", help="run folder written by `train`")
+    p.add_argument("out_file", help="policy file to write (.npz; load it with rsprior_jax.policy.load)")
+    p.add_argument("--seed-index", type=int, default=0, help="which of the folder's seeds to export (default 0)")
+
+
+def _cmd_export(args):
+    from rsprior_jax import export
+
+    meta = export.export(args.run_dir, args.out_file, args.seed_index)
+    print(f"wrote {args.out_file}: {meta['representation']} policy ({meta['modality']}, state_dim {meta['state_dim']}) "
+          f"of seed index {meta['seed_index']} after {meta['episodes_trained']} episodes in {meta['env']}")
+    return 0
+
+
 def _report(summary, out):
     if summary.get("stopped"):
         return 0
@@ -93,6 +111,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog="python -m rsprior_jax", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     _train_parser(sub)
+    _export_parser(sub)
     sub.add_parser("envs", help="list the registered arenas")
     args = parser.parse_args(argv)
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
@@ -105,6 +124,8 @@ def main(argv=None):
             from rsprior_jax import envs
             print("\n".join(envs.names()))
             return 0
+        if args.command == "export":
+            return _cmd_export(args)
         return _cmd_train(args)
     except (ValueError, TypeError) as e:
         print(f"error: {e}", file=sys.stderr)
