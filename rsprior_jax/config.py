@@ -3,6 +3,7 @@
 Static settings fix shapes and the compiled program (a frozen, hashable dataclass);
 dynamic hyperparameters (learning rates, gamma, epsilon, loss weights, tolerances) are a
 pytree of arrays passed to the compiled program, so a sweep can vmap over them.
+``experiment(name)`` builds the named configurations of the SPEC's studies (``EXPERIMENTS``).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from typing import Any
 
 import jax.numpy as jnp
 
+from rsprior_jax.envs import EnvConfig, env_config
 from rsprior_jax.networks import MODALITIES
 from rsprior_jax.priors import DEFAULT_WEIGHTS, KINDS
 
@@ -139,3 +141,64 @@ def preset(name: str, **overrides) -> TrainConfig:
     if unknown:
         raise ValueError(f"unknown config option(s) {', '.join(unknown)}; allowed: {', '.join(sorted(fields))}.")
     return PRESETS[name].replace(**overrides).validate()
+
+
+# The runs of the SPEC's section 4. Each: what it is, and overrides of TrainConfig fields
+# ("config"), env options ("env") and hyperparameters ("hypers") on top of a preset.
+EXPERIMENTS: dict[str, dict] = {
+    "priors_reward": dict(about="reward-shaped priors, camera+LiDAR, n=5, env1, distance reward (the default)"),
+    "priors_action": dict(about="original priors (Jonschkowski & Brock 2015): pairs conditioned on actions",
+                          config=dict(prior_kind="action")),
+    "true_pose": dict(about="RL on the true pose (x, y, cos yaw, sin yaw)", config=dict(representation="true_pose")),
+    "end_to_end": dict(about="end-to-end RL: State-Net trained by the TD loss", config=dict(representation="end_to_end")),
+    "autoencoder": dict(about="State-Net trained as an autoencoder (reconstruction MSE) instead of priors",
+                        config=dict(representation="autoencoder")),
+    "modality_camera": dict(about="priors, camera only", config=dict(modality="camera")),
+    "modality_lidar": dict(about="priors, LiDAR only", config=dict(modality="lidar")),
+    **{f"state_dim_{n}": dict(about=f"priors, state dimension n={n}" + (" (as priors_reward)" if n == 5 else ""),
+                              config=dict(state_dim=n)) for n in (2, 3, 5, 10, 100)},
+    "reward_orientation": dict(about="priors, orientation reward 1 - exp(eta_2 |heading error|)",
+                               env=dict(reward="orientation")),
+    "two_targets": dict(about="priors, env1 with two targets (one drawn per episode)", config=dict(env="env1_two_targets")),
+    **{f"arena_{e}": dict(about=f"priors in {e}" + (" (the sim-to-real transfer arena)" if e == "env4" else ""),
+                          config=dict(env=e)) for e in ("env2", "env3", "env4", "env5")},
+}
+
+# SPEC section 4's studies -> the experiments each compares (env1's priors run is "priors_reward").
+STUDIES: dict[str, tuple] = {
+    "modalities": ("priors_reward", "modality_camera", "modality_lidar"),
+    "priors": ("priors_reward", "priors_action"),
+    "state_dim": tuple(f"state_dim_{n}" for n in (2, 3, 5, 10, 100)),
+    "baselines": ("priors_reward", "true_pose", "end_to_end", "autoencoder"),
+    "arenas": ("priors_reward", "arena_env2", "arena_env3", "arena_env4", "arena_env5"),
+    "rewards": ("priors_reward", "reward_orientation"),
+    "multi_target": ("two_targets",),
+    "robustness": ("priors_reward",),
+    "transfer": ("arena_env4",),
+}
+
+
+def experiment(name: str, preset: str = "default", **overrides) -> tuple[TrainConfig, dict[str, Any]]:
+    """The named experiment on `preset` -> (TrainConfig, hyperparameters).
+
+    ``overrides`` go by name to TrainConfig fields, env options or hyperparameters, e.g.
+    ``experiment("two_targets", "tiny", num_seeds=1, n_beams=20, lr_q=3e-4)``; env options
+    update the preset's ``env_overrides``.
+    """
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; use one of {', '.join(EXPERIMENTS)}.")
+    spec = EXPERIMENTS[name]
+    fields = {f.name for f in dataclasses.fields(TrainConfig)} - {"env_overrides"}
+    env_fields = {f.name for f in dataclasses.fields(EnvConfig)}
+    unknown = sorted(set(overrides) - fields - env_fields - set(DEFAULT_HYPERS))
+    if unknown:
+        raise ValueError(f"unknown option(s) {', '.join(unknown)} for experiment {name!r}; allowed: config fields "
+                         f"{', '.join(sorted(fields))}; env options {', '.join(sorted(env_fields))}; "
+                         f"hyperparameters {', '.join(DEFAULT_HYPERS)}.")
+    pick = lambda keys: {k: v for k, v in overrides.items() if k in keys}
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; use one of {', '.join(PRESETS)}.")
+    env_over = {**dict(PRESETS[preset].env_overrides), **spec.get("env", {}), **pick(env_fields)}
+    env_config(**env_over)  # bad env options fail here, with their own sentence
+    cfg = PRESETS[preset].replace(**spec.get("config", {}), **pick(fields), env_overrides=tuple(sorted(env_over.items())))
+    return cfg.validate(), hypers(**{**spec.get("hypers", {}), **pick(DEFAULT_HYPERS)})

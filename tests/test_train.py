@@ -132,3 +132,30 @@ def test_config_errors_are_clear():
         C.hypers(w_magic=1)
     with pytest.raises(ValueError, match="num_envs"):
         C.preset("tiny", num_envs=0)
+
+
+@pytest.mark.parametrize("name", list(C.EXPERIMENTS))
+def test_every_experiment_builds_and_traces(name):
+    cfg, hyp = C.experiment(name, "tiny")
+    spec = C.EXPERIMENTS[name]
+    assert all(getattr(cfg, k) == v for k, v in spec.get("config", {}).items())
+    assert dict(cfg.env_overrides) == {**dict(C.PRESETS["tiny"].env_overrides), **spec.get("env", {})}
+    trainer = make_train(cfg)
+    R = cfg.num_seeds
+    hyp = {k: jnp.broadcast_to(v, (R,)) for k, v in hyp.items()}
+    runs = jax.eval_shape(trainer.init, jax.random.split(jax.random.PRNGKey(0), R), hyp)
+    assert runs.env_steps.shape == (R,)
+    assert runs.s_params["params"]["fuse"]["kernel"].shape[-1] == cfg.state_dim
+
+
+def test_experiment_overrides_and_errors():
+    assert set(sum(C.STUDIES.values(), ())) <= set(C.EXPERIMENTS)
+    cfg, hyp = C.experiment("reward_orientation", "tiny", num_seeds=1, n_beams=20, lr_q=3e-4)
+    assert cfg.num_seeds == 1 and dict(cfg.env_overrides) == {"n_beams": 20, "max_steps": 60, "reward": "orientation"}
+    assert float(hyp["lr_q"]) == pytest.approx(3e-4)
+    with pytest.raises(ValueError, match="unknown experiment 'magic'.*priors_reward"):
+        C.experiment("magic")
+    with pytest.raises(ValueError, match="unknown option.*bogus"):
+        C.experiment("true_pose", bogus=1)
+    with pytest.raises(ValueError, match="reward='smell'"):
+        C.experiment("true_pose", reward="smell")
