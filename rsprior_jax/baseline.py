@@ -257,3 +257,115 @@ def run_sequential(env: SequentialNavEnv, policy_fn, steps: int, seed: int = 0) 
     for _ in range(steps):
         obs, *_ = env.step(policy_fn(obs))
     return steps / (time.perf_counter() - start)
+
+
+class SequentialLearner:
+    """The training loop the classic way, for the benchmark's baseline.
+
+    One ``SequentialNavEnv`` (CPU MuJoCo, Python loops over beams and pixels), a NumPy
+    replay, and the trainer's State-Net and Q-Net with the same sizes: per env step one
+    jitted forward pass for the epsilon-greedy action and ``updates_per_step`` jitted DDQN
+    updates on minibatches gathered from the NumPy replay. The State-Net update (prior loss,
+    ``state_update_steps`` jitted steps on consecutive replay pairs) is timed apart by
+    :meth:`time_state_update` and amortised by the caller at the trainer's schedule.
+    """
+
+    def __init__(self, config, seed: int = 0):
+        import jax
+        import jax.numpy as jnp
+        import optax
+
+        from rsprior_jax import ddqn, priors
+        from rsprior_jax.networks import QNet, StateNet
+
+        self.config, self.env = config, SequentialNavEnv(config.env, **dict(config.env_overrides))
+        self.rng = np.random.default_rng(seed)
+        obs, _ = self.env.reset(seed=seed)
+        state_net = StateNet(config.state_dim, config.modality, config.hidden)
+        q_net = QNet(self.env.num_actions, tuple(config.q_hidden))
+        k_s, k_q = jax.random.split(jax.random.PRNGKey(seed))
+        cam, lid = obs["camera"][None], obs["lidar"][None]
+        self.s_params = state_net.init(k_s, cam, lid)
+        self.q_params = q_net.init(k_q, state_net.apply(self.s_params, cam, lid))
+        self.q_target = self.q_params
+        tx = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(1e-3))
+        self.q_opt, self.s_opt = tx.init(self.q_params), tx.init(self.s_params)
+        cap = config.buffer_capacity
+        self.replay = {"camera": np.zeros((cap, *cam.shape[1:]), np.uint8), "lidar": np.zeros((cap, lid.shape[1]), np.float32),
+                       "next_camera": np.zeros((cap, *cam.shape[1:]), np.uint8),
+                       "next_lidar": np.zeros((cap, lid.shape[1]), np.float32), "action": np.zeros(cap, np.int32),
+                       "reward": np.zeros(cap, np.float32), "terminated": np.zeros(cap, bool), "done": np.zeros(cap, bool)}
+        self.size = self.head = self.updates = 0
+        self.obs, self.episode_lengths = obs, []
+
+        @jax.jit
+        def act(s_params, q_params, camera, lidar):
+            return q_net.apply(q_params, state_net.apply(s_params, camera, lidar))[0]
+
+        @jax.jit
+        def q_update(q_params, q_target, q_opt, s_params, b):
+            def loss_fn(p):
+                s, s2 = state_net.apply(s_params, b["camera"], b["lidar"]), state_net.apply(s_params, b["next_camera"], b["next_lidar"])
+                target = ddqn.double_q_target(jax.lax.stop_gradient(q_net.apply(p, s2)), q_net.apply(q_target, s2),
+                                              b["reward"], b["terminated"], 0.95)
+                return ddqn.td_loss(q_net.apply(p, s), b["action"], target, 1.0)[0]
+            grads = jax.grad(loss_fn)(q_params)
+            updates, q_opt = tx.update(grads, q_opt, q_params)
+            return optax.apply_updates(q_params, updates), q_opt
+
+        @jax.jit
+        def s_update(s_params, s_opt, first, second):
+            def loss_fn(p):
+                s, s2 = state_net.apply(p, first["camera"], first["lidar"]), state_net.apply(p, first["next_camera"], first["next_lidar"])
+                losses = priors.prior_losses(s, s2, first["reward"], second["reward"], first["action"], ~first["done"],
+                                             config.prior_kind, 0.05, 0.05)
+                return priors.total_loss(losses, {k: jnp.float32(v) for k, v in priors.DEFAULT_WEIGHTS.items()}, p)[0]
+            grads = jax.grad(loss_fn)(s_params)
+            updates, s_opt = tx.update(grads, s_opt, s_params)
+            return optax.apply_updates(s_params, updates), s_opt
+
+        self._act, self._q_update, self._s_update = act, q_update, s_update
+
+    def _batch(self, idx):
+        return {k: v[idx] for k, v in self.replay.items()}
+
+    def step(self, eps: float = 0.1):
+        """One env step: act, simulate, store, ``updates_per_step`` DDQN updates once a batch is stored."""
+        import jax
+
+        q = np.asarray(self._act(self.s_params, self.q_params, self.obs["camera"][None], self.obs["lidar"][None]))
+        action = int(self.rng.integers(len(q))) if self.rng.random() < eps else int(np.argmax(q))
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        h = self.head
+        next_obs = info["next_obs"]
+        for k, v in (("camera", self.obs["camera"]), ("lidar", self.obs["lidar"]), ("next_camera", next_obs["camera"]),
+                     ("next_lidar", next_obs["lidar"]), ("action", action), ("reward", reward),
+                     ("terminated", terminated), ("done", terminated or truncated)):
+            self.replay[k][h] = v
+        self.head, self.size = (h + 1) % self.config.buffer_capacity, min(self.size + 1, self.config.buffer_capacity)
+        if terminated or truncated:
+            self.episode_lengths.append(info["episode_length"])
+        self.obs = obs
+        if self.size >= self.config.batch_size:
+            for _ in range(self.config.updates_per_step):
+                b = self._batch(self.rng.integers(self.size, size=self.config.batch_size))
+                self.q_params, self.q_opt = self._q_update(self.q_params, self.q_target, self.q_opt, self.s_params, b)
+                self.updates += 1
+                if self.updates % self.config.target_period == 0:
+                    self.q_target = self.q_params
+        jax.block_until_ready(self.q_params)
+
+    def time_state_update(self) -> float:
+        """Seconds for one State-Net update (``state_update_steps`` prior-loss steps) on the replay."""
+        import jax
+
+        n, B = self.size, min(self.config.state_batch_size, max(self.size - 1, 1))
+        idx = self.rng.integers(max(n - 1, 1), size=B)
+        first, second = self._batch(idx), self._batch(idx + 1)
+        self.s_params, self.s_opt = jax.block_until_ready(self._s_update(self.s_params, self.s_opt, first, second))  # compile
+        start = time.perf_counter()
+        for _ in range(self.config.state_update_steps):
+            idx = self.rng.integers(max(n - 1, 1), size=B)
+            self.s_params, self.s_opt = self._s_update(self.s_params, self.s_opt, self._batch(idx), self._batch(idx + 1))
+        jax.block_until_ready(self.s_params)
+        return time.perf_counter() - start

@@ -12,6 +12,18 @@ ahead of time (timed apart), run twice as warm-up, then timed ``--repeats`` time
 baseline (``rsprior_jax.baseline.SequentialNavEnv``: CPU MuJoCo, one ``mj_ray`` per beam and
 pixel, a Python loop) is measured in the same run, and every batched result is given as a
 multiple of it.
+
+Training (``--sections train``): the full training program of the chosen preset
+(``--preset``; default for a GPU, ``tiny`` with ``--quick``) is compiled (timed), then run to
+its episode budget (the 1200-episode env1 run on the default preset); reported are the wall
+time including compile, the amortised env-steps/s over the whole run (State-Net updates
+included at their schedule), the median chunk rate after two warm-up chunks, and peak device
+memory. ``--sections runs`` trains the same budget with several numbers of vmapped runs
+(``--runs``) and reports runs/s. The sequential training baseline
+(``rsprior_jax.baseline.SequentialLearner``: one CPU MuJoCo env, NumPy replay, the same nets
+jitted per call) runs ``--seq-train-steps`` steps; its State-Net update is timed apart and
+amortised at the trainer's schedule, and its 1200-episode wall time is extrapolated from the
+batched run's mean episode length (labelled as an estimate).
 """
 
 from __future__ import annotations
@@ -32,8 +44,11 @@ import numpy as np
 from rsprior_jax import envs
 from rsprior_jax.baseline import SequentialNavEnv, run_sequential
 
-FULL = {"batch_sizes": (256, 1024, 4096, 16384), "scan_length": 100, "repeats": 5, "seq_steps": 200}
-QUICK = {"batch_sizes": (8, 32), "scan_length": 10, "repeats": 2, "seq_steps": 20}
+FULL = {"batch_sizes": (256, 1024, 4096, 16384), "scan_length": 100, "repeats": 5, "seq_steps": 200,
+        "preset": "default", "runs": (1, 3, 48, 192), "seq_train_steps": 300, "episodes": None}
+QUICK = {"batch_sizes": (8, 32), "scan_length": 10, "repeats": 2, "seq_steps": 20,
+         "preset": "tiny", "runs": (1, 2), "seq_train_steps": 40, "episodes": None}
+SECTIONS = ("env", "train", "runs", "seq_train")
 WARMUP_RUNS = 2
 
 
@@ -108,6 +123,76 @@ def bench_sequential(env_name: str, steps: int, repeats: int, seed: int = 0, **o
             "times_s": times, "steps_per_s": _rates(times, steps)}
 
 
+def _memory_analysis(compiled) -> dict:
+    try:
+        m = compiled.memory_analysis()
+    except Exception:  # not every backend reports it
+        return {}
+    return {k: int(getattr(m, k)) for k in ("argument_size_in_bytes", "output_size_in_bytes", "temp_size_in_bytes",
+                                             "generated_code_size_in_bytes") if hasattr(m, k)}
+
+
+def bench_train(config, seed: int = 0, warmup_chunks: int = WARMUP_RUNS) -> dict:
+    """One training program run to its episode budget: compile, wall time, rates, memory."""
+    import jax.numpy as jnp
+
+    from rsprior_jax import config as C
+    from rsprior_jax.train import make_train
+
+    start = time.perf_counter()
+    trainer = make_train(config)
+    R = config.num_seeds
+    hyp = {k: jnp.broadcast_to(v, (R,)) for k, v in C.hypers().items()}
+    runs = jax.block_until_ready(trainer.init(jax.random.split(jax.random.PRNGKey(seed), R), hyp))
+    t0 = time.perf_counter()
+    compiled = trainer.chunk.lower(runs).compile()
+    compile_s = time.perf_counter() - t0
+    steps_per_chunk = config.chunk_steps * config.num_envs * R
+    times, episodes = [], []
+    limit = 10 * config.episodes // config.num_envs * trainer.env.config.max_steps // config.chunk_steps + 10
+    while int(np.asarray(runs.episodes).min()) < config.episodes and len(times) < limit:
+        t0 = time.perf_counter()
+        runs, m = compiled(runs)
+        jax.block_until_ready(m)
+        times.append(time.perf_counter() - t0)
+    wall = time.perf_counter() - start
+    lengths = np.asarray(runs.episode_log["length"])
+    steady = times[warmup_chunks:] or times
+    stats = jax.devices()[0].memory_stats() or {}
+    return {"preset_config": {k: getattr(config, k) for k in ("env", "env_overrides", "representation", "num_seeds", "num_envs", "episodes",
+                                                              "chunk_steps", "updates_per_step", "batch_size",
+                                                              "state_update_every", "state_update_steps")},
+            "compile_s": compile_s, "wall_s": wall, "chunks": len(times), "chunk_s_total": sum(times),
+            "env_steps": steps_per_chunk * len(times),
+            "amortised_steps_per_s": steps_per_chunk * len(times) / sum(times),
+            "steady_steps_per_s": _rates(steady, steps_per_chunk), "mean_episode_length": float(lengths[lengths > 0].mean()),
+            "runs_per_s": R / wall, "runs_per_s_excluding_compile": R / sum(times),
+            "peak_bytes_in_use": stats.get("peak_bytes_in_use"), "memory_analysis": _memory_analysis(compiled),
+            "state_updates": np.asarray(runs.state_updates).tolist()}
+
+
+def bench_sequential_train(config, steps: int, seed: int = 0, episode_length: float | None = None) -> dict:
+    """Steps/s of ``SequentialLearner`` with its State-Net update amortised at the trainer's schedule."""
+    from rsprior_jax.baseline import SequentialLearner
+
+    learner = SequentialLearner(config, seed=seed)
+    warm = min(config.batch_size + 5, steps)  # fill a batch and compile the update
+    for _ in range(warm):
+        learner.step(eps=1.0)
+    start = time.perf_counter()
+    for _ in range(steps):
+        learner.step()
+    step_s = (time.perf_counter() - start) / steps
+    update_s = learner.time_state_update() if config.representation == "priors" else 0.0
+    L = episode_length or (float(np.mean(learner.episode_lengths)) if learner.episode_lengths else
+                           float(learner.env.config.max_steps))
+    per_step = step_s + update_s / (config.state_update_every * L)
+    return {"backend": "mujoco CPU env + NumPy replay + jitted nets, Python loop", "steps": steps,
+            "step_s": step_s, "state_update_s": update_s, "episode_length_used": L,
+            "amortised_steps_per_s": 1.0 / per_step,
+            "estimated_run_wall_s": config.episodes * L * per_step}
+
+
 def _ints(text):
     return tuple(int(x) for x in text.split(",") if x.strip())
 
@@ -128,6 +213,13 @@ def parse_args(argv=None):
     p.add_argument("--camera-width", type=int, default=None)
     p.add_argument("--camera-height", type=int, default=None)
     p.add_argument("--substeps", type=int, default=None, help="physics substeps per control step (default: the env's, 4)")
+    p.add_argument("--sections", default=",".join(SECTIONS),
+                   help=f"comma-separated measurements (default all: {','.join(SECTIONS)})")
+    p.add_argument("--preset", default=None, help="training preset of the train/runs sections (default default; quick tiny)")
+    p.add_argument("--episodes", type=int, default=None, help="episode budget of the train/runs sections (default: the preset's)")
+    p.add_argument("--runs", type=_ints, default=None,
+                   help=f"numbers of vmapped runs of the runs section (default {','.join(map(str, FULL['runs']))}; quick {','.join(map(str, QUICK['runs']))})")
+    p.add_argument("--seq-train-steps", type=int, default=None, help="steps of the sequential training baseline")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="CPU-sized run: small batches, short chunks, few repeats")
     p.add_argument("--json", metavar="PATH", help="write all results as JSON to PATH")
@@ -136,6 +228,10 @@ def parse_args(argv=None):
         if getattr(args, name) is None:
             setattr(args, name, value)
     args.physics = tuple(x.strip() for x in args.physics.split(",") if x.strip())
+    args.sections = tuple(x.strip() for x in args.sections.split(",") if x.strip())
+    unknown = sorted(set(args.sections) - set(SECTIONS))
+    if unknown:
+        p.error(f"unknown section(s) {', '.join(unknown)}; use some of {', '.join(SECTIONS)}")
     for name in ("scan_length", "repeats", "seq_steps"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be at least 1")
@@ -163,11 +259,33 @@ def _table(report) -> str:
         ratio = f"{res['speedup_vs_sequential']:>9.1f}" if res.get("speedup_vs_sequential") else f"{'-':>9}"
         lines.append(f"{res['physics']:<12}{res['batch_size']:>7}{res['compile_s']:>11.1f}{r['median']:>13,.1f}"
                      f"{r['min']:>13,.1f}{r['max']:>13,.1f}{ratio}")
+    tr = report.get("train")
+    if tr:
+        pc = tr["preset_config"]
+        lines += ["", f"training {pc['env']} ({pc['representation']}, {pc['num_seeds']} runs x {pc['num_envs']} envs, "
+                  f"{pc['episodes']} episodes, env overrides {dict(pc['env_overrides']) or 'none'}): "
+                  f"compile {tr['compile_s']:.1f} s, wall {tr['wall_s']:.1f} s incl. compile, "
+                  f"amortised {tr['amortised_steps_per_s']:,.0f} env-steps/s, steady median {tr['steady_steps_per_s']['median']:,.0f}, "
+                  f"peak memory {tr['peak_bytes_in_use'] / 2**20 if tr['peak_bytes_in_use'] else float('nan'):,.0f} MiB"
+                  + (f", x{tr['speedup_vs_sequential']:,.2f} sequential" if tr.get("speedup_vs_sequential") else "")]
+    if report.get("runs"):
+        lines.append(f"{'runs':>6}{'compile s':>11}{'wall s':>9}{'runs/s':>10}{'env-steps/s':>14}{'x seq.':>9}")
+        for r in report["runs"]:
+            ratio = f"{r['speedup_vs_sequential_runs']:>9,.2f}" if r.get("speedup_vs_sequential_runs") else f"{'-':>9}"
+            lines.append(f"{r['num_runs']:>6}{r['compile_s']:>11.1f}{r['wall_s']:>9.1f}{r['runs_per_s']:>10.3f}"
+                         f"{r['amortised_steps_per_s']:>14,.0f}{ratio}")
+    sq = report.get("seq_train")
+    if sq:
+        lines.append(f"sequential training: {sq['amortised_steps_per_s']:,.1f} env-steps/s amortised "
+                     f"(step {sq['step_s'] * 1e3:.1f} ms, State-Net update {sq['state_update_s']:.2f} s), "
+                     f"estimated run wall {sq['estimated_run_wall_s']:,.0f} s")
     return "\n".join(lines)
 
 
 def main(argv=None) -> dict:
     args = parse_args(argv)
+    if os.environ.get("RSPRIOR_JAX_CACHE"):  # opt-in: compile times then measure cache hits
+        jax.config.update("jax_compilation_cache_dir", os.environ["RSPRIOR_JAX_CACHE"])
     overrides = {k: getattr(args, k) for k in ("n_beams", "camera_width", "camera_height", "substeps")
                  if getattr(args, k) is not None}
     config = envs.env_config(**overrides)  # validates the overrides
@@ -178,26 +296,54 @@ def main(argv=None) -> dict:
                    "camera_height": config.camera_height, "camera_fov": config.camera_fov,
                    "substeps": config.substeps, "scan_length": args.scan_length, "repeats": args.repeats,
                    "warmup_runs": WARMUP_RUNS, "batch_sizes": list(args.batch_sizes), "physics": list(args.physics),
-                   "sequential_steps": None if args.no_sequential else args.seq_steps, "seed": args.seed},
+                   "sequential_steps": None if args.no_sequential else args.seq_steps, "seed": args.seed,
+                   "sections": list(args.sections), "preset": args.preset},
         "sequential": None, "env": [],
     }
-    if not args.no_sequential:
-        print(f"sequential baseline: {args.repeats} x {args.seq_steps} steps ...", file=sys.stderr, flush=True)
-        report["sequential"] = bench_sequential(args.env, args.seq_steps, args.repeats, args.seed, **overrides)
-    seq_rate = report["sequential"]["steps_per_s"]["median"] if report["sequential"] else None
-    for physics in args.physics:
-        env = envs.make(args.env, physics=physics, **overrides)
-        for batch in args.batch_sizes:
-            print(f"{physics}, batch {batch} ...", file=sys.stderr, flush=True)
-            try:
-                res = bench_env(env, batch, args.scan_length, args.repeats, seed=args.seed)
-            except jax.errors.JaxRuntimeError as e:  # out of device memory at a big batch: note it, go on
-                if "RESOURCE_EXHAUSTED" not in str(e):
-                    raise
-                res = {"physics": physics, "batch_size": batch, "error": str(e).splitlines()[0][:200]}
-            if seq_rate and "error" not in res:
-                res["speedup_vs_sequential"] = res["steps_per_s"]["median"] / seq_rate
-            report["env"].append(res)
+    if "env" in args.sections:
+        if not args.no_sequential:
+            print(f"sequential baseline: {args.repeats} x {args.seq_steps} steps ...", file=sys.stderr, flush=True)
+            report["sequential"] = bench_sequential(args.env, args.seq_steps, args.repeats, args.seed, **overrides)
+        seq_rate = report["sequential"]["steps_per_s"]["median"] if report["sequential"] else None
+        for physics in args.physics:
+            env = envs.make(args.env, physics=physics, **overrides)
+            for batch in args.batch_sizes:
+                print(f"{physics}, batch {batch} ...", file=sys.stderr, flush=True)
+                try:
+                    res = bench_env(env, batch, args.scan_length, args.repeats, seed=args.seed)
+                except jax.errors.JaxRuntimeError as e:  # out of device memory at a big batch: note it, go on
+                    if "RESOURCE_EXHAUSTED" not in str(e):
+                        raise
+                    res = {"physics": physics, "batch_size": batch, "error": str(e).splitlines()[0][:200]}
+                if seq_rate and "error" not in res:
+                    res["speedup_vs_sequential"] = res["steps_per_s"]["median"] / seq_rate
+                report["env"].append(res)
+    if {"train", "runs", "seq_train"} & set(args.sections):
+        from rsprior_jax import config as C
+        env_over = dict(C.preset(args.preset).env_overrides)
+        env_over.update(overrides)
+        extra = {"episodes": args.episodes} if args.episodes else {}
+        tcfg = C.preset(args.preset, env=args.env, env_overrides=tuple(sorted(env_over.items())), **extra)
+        if "train" in args.sections:
+            print(f"training, preset {args.preset}: {tcfg.num_seeds} runs x {tcfg.episodes} episodes ...", file=sys.stderr, flush=True)
+            report["train"] = bench_train(tcfg, args.seed)
+        if "runs" in args.sections:
+            report["runs"] = []
+            for R in args.runs:
+                print(f"training {R} vmapped runs ...", file=sys.stderr, flush=True)
+                res = bench_train(tcfg.replace(num_seeds=R), args.seed)
+                report["runs"].append({k: res[k] for k in ("compile_s", "wall_s", "chunk_s_total", "runs_per_s",
+                                                           "runs_per_s_excluding_compile", "amortised_steps_per_s",
+                                                           "peak_bytes_in_use")} | {"num_runs": R})
+        if "seq_train" in args.sections:
+            print(f"sequential training baseline: {args.seq_train_steps} steps ...", file=sys.stderr, flush=True)
+            L = report.get("train", {}).get("mean_episode_length")
+            report["seq_train"] = bench_sequential_train(tcfg, args.seq_train_steps, args.seed, L)
+            seq = report["seq_train"]["amortised_steps_per_s"]
+            if "train" in report:
+                report["train"]["speedup_vs_sequential"] = report["train"]["amortised_steps_per_s"] / seq
+            for r in report.get("runs", []):
+                r["speedup_vs_sequential_runs"] = r["runs_per_s"] * report["seq_train"]["estimated_run_wall_s"]
     print(_table(report))
     if args.json:
         with open(args.json, "w") as f:

@@ -12,9 +12,11 @@ def test_bench_quick_json(tmp_path):
     path = tmp_path / "bench.json"
     cmd = [sys.executable, "-m", "rsprior_jax.bench", "--quick", "--env", "env1", "--physics", "kinematic",
            "--batch-sizes", "4", "--scan-length", "2", "--repeats", "1", "--seq-steps", "3",
-           "--n-beams", "16", "--camera-width", "8", "--camera-height", "6", "--json", str(path)]
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=240)
+           "--n-beams", "16", "--camera-width", "8", "--camera-height", "6", "--json", str(path),
+           "--sections", "env,train,runs,seq_train", "--episodes", "4", "--runs", "2", "--seq-train-steps", "5"]
+    env = {**os.environ, "JAX_PLATFORMS": "cpu",
+           "RSPRIOR_JAX_CACHE": os.path.join(os.environ.get("TMPDIR", "/tmp"), "rsprior_jax_test_xla")}
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "sequential" in proc.stdout and "kinematic" in proc.stdout
 
@@ -36,3 +38,14 @@ def test_bench_quick_json(tmp_path):
     rates = res["steps_per_s"]
     assert 0 < rates["min"] <= rates["median"] <= rates["max"]
     assert res["speedup_vs_sequential"] > 0
+
+    tr = report["train"]
+    assert tr["preset_config"]["episodes"] == 4 and tr["chunks"] >= 1 and tr["compile_s"] > 0
+    assert tr["wall_s"] > tr["chunk_s_total"] > 0 and tr["amortised_steps_per_s"] > 0
+    assert tr["env_steps"] == tr["chunks"] * tr["preset_config"]["chunk_steps"] * tr["preset_config"]["num_envs"] * 2
+    assert tr["memory_analysis"] and tr["speedup_vs_sequential"] > 0
+    (runs,) = report["runs"]
+    assert runs["num_runs"] == 2 and runs["runs_per_s"] > 0 and runs["speedup_vs_sequential_runs"] > 0
+    sq = report["seq_train"]
+    assert sq["steps"] == 5 and sq["step_s"] > 0 and sq["state_update_s"] > 0 and sq["estimated_run_wall_s"] > 0
+    assert "training env1" in proc.stdout and "sequential training" in proc.stdout
