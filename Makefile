@@ -3,7 +3,7 @@ PRESET ?= default
 SEEDS ?=
 PY ?= python
 
-.PHONY: install test train bench quickstart
+.PHONY: install test train bench quickstart sweep reproduce
 
 install:
 	$(PY) -m pip install -e '.[test]'
@@ -20,3 +20,13 @@ quickstart:
 
 bench:
 	$(PY) -m rsprior_jax.bench --json BENCH.json
+
+# make sweep ENV=env1 PRESET=tiny GRID='w_causality=5,15 w_repeatability=5,15' SEEDS=3 OUT=runs/sweep
+GRID ?= w_temporal=1,3 w_proportionality=5,15 w_causality=5,15 w_repeatability=5,15 w_reg=3
+OUT ?=
+sweep:
+	$(PY) -m rsprior_jax.sweep --env $(ENV) --preset $(PRESET) --grid '$(GRID)' --seeds $(or $(SEEDS),3) --out $(or $(OUT),runs/sweep-$(ENV)-$(PRESET))
+
+# make reproduce [PRESET=tiny] [ARGS='--seeds 2 --studies priors,transfer']
+reproduce:
+	$(PY) -m rsprior_jax.reproduce --preset $(PRESET) $(ARGS)

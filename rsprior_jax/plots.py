@@ -47,3 +47,53 @@ def learning_curves(episodes_csv, png, title="", window=100):
     fig.tight_layout()
     fig.savefig(png, dpi=110)
     plt.close(fig)
+
+
+def compare_curves(groups: dict, png, title="", window=100):
+    """Several runs' learning curves on shared axes: {label: episodes.csv} -> success, crash, return
+    (rolling `window` episodes), mean +- std over each run's seeds."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    for label, path in groups.items():
+        data = read_csv(path)
+        if not len(data.get("seed", ())):
+            continue
+        seeds = np.unique(data["seed"]).astype(int)
+        n = min(int((data["seed"] == s).sum()) for s in seeds)
+        for ax, field in zip(axes, ("reached", "crashed", "return")):
+            curves = np.stack([rolling(data[field][data["seed"] == s][:n], window) for s in seeds])
+            mean, std = curves.mean(0), curves.std(0)
+            x = np.arange(1, n + 1)
+            (line,) = ax.plot(x, mean, label=f"{label} ({len(seeds)} seeds)")
+            ax.fill_between(x, mean - std, mean + std, alpha=0.15, color=line.get_color())
+    for ax, label in zip(axes, ("success rate", "crash ratio", "return")):
+        ax.set_xlabel("episode")
+        ax.set_ylabel(f"{label} (rolling {window})")
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+def errorbar_plot(xs, means, stds, png, xlabel, ylabel, title="", log_x=False):
+    """One quantity vs a study's parameter, mean +- std over seeds."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    ax.errorbar(xs, means, yerr=stds, marker="o", capsize=4)
+    if log_x:
+        ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,268 @@
+"""Every study of the SPEC's section 4 in one command, with a Markdown report.
+
+    python -m rsprior_jax.reproduce [--preset tiny] [--seeds 3] [--studies modalities,priors,...]
+
+Each experiment of ``config.EXPERIMENTS`` the chosen studies need (``config.STUDIES``) is one
+run folder under ``--runs-dir`` trained with all its seeds at once (``runner.train``); runs
+with the same config and hyperparameters (``state_dim_5`` and ``priors_reward``) are trained
+once. A finished run (``eval.json`` present) is skipped on a rerun and an interrupted one is
+resumed, so an interrupted reproduction loses at most the chunk in flight. The analysis
+(``rsprior_jax.analysis.analyze_run``: PCA, correlations, t-SNE, GTC, KNN-MSE, lights-off
+robustness) runs on the runs whose representation the studies examine, the transfer study
+exports a run and checks the exported policy against the trainer's greedy actions, and
+``--out`` (default ``reports/``) receives ``REPORT.md``, ``summary.json``, the figures and
+each experiment's config.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import shutil
+import sys
+import time
+
+import numpy as np
+
+from rsprior_jax import config as C
+
+# Studies whose runs get the representation analysis (PCA, t-SNE, GTC, KNN-MSE, robustness).
+ANALYSED = ("baselines", "arenas", "rewards", "multi_target", "robustness", "state_dim", "modalities", "priors")
+
+
+def _key(cfg, hypers):
+    return json.dumps([dataclasses.asdict(cfg), {k: float(v) for k, v in hypers.items()}], sort_keys=True, default=str)
+
+
+def plan(studies, preset, **overrides) -> tuple[dict, dict]:
+    """-> ({experiment: run name}, {run name: (config, hypers, about)}); identical configs share a run."""
+    unknown = [s for s in studies if s not in C.STUDIES]
+    if unknown:
+        raise ValueError(f"unknown stud(y/ies) {', '.join(unknown)}; use some of {', '.join(C.STUDIES)}.")
+    alias, runs, seen = {}, {}, {}
+    for study in studies:
+        for name in C.STUDIES[study]:
+            if name in alias:
+                continue
+            cfg, hyp = C.experiment(name, preset, **overrides)
+            k = _key(cfg, hyp)
+            if k in seen:
+                alias[name] = seen[k]
+                continue
+            seen[k] = alias[name] = name
+            runs[name] = (cfg, hyp, C.EXPERIMENTS[name]["about"])
+    return alias, runs
+
+
+def _train_all(runs, runs_dir, seed, progress, log):
+    from rsprior_jax import runner
+
+    results = {}
+    for i, (name, (cfg, hyp, about)) in enumerate(runs.items(), 1):
+        folder = os.path.join(runs_dir, name)
+        wall_file = os.path.join(folder, "wall.json")
+        if os.path.isfile(os.path.join(folder, "eval.json")) and os.path.isfile(wall_file):
+            log(f"[{i}/{len(runs)}] {name}: done before, skipped")
+        else:
+            resume = os.path.isfile(os.path.join(folder, "config.json"))
+            if resume and runner.load_config(folder)[:2] != (cfg, {k: float(v) for k, v in hyp.items()}):
+                raise ValueError(f"run folder {folder!r} holds another config than experiment {name!r}; "
+                                 "remove it or use another --runs-dir.")
+            log(f"[{i}/{len(runs)}] {name}: {about} ({'resuming' if resume else f'{cfg.num_seeds} seeds'})")
+            before = json.load(open(wall_file))["wall_s"] if os.path.isfile(wall_file) else 0.0
+            t0 = time.perf_counter()
+            summary = runner.train(None if resume else cfg, None if resume else hyp, folder, seed=seed, resume=resume,
+                                   overwrite=not resume, progress=progress, log=log)
+            runner._atomic_write(wall_file, json.dumps({"wall_s": before + time.perf_counter() - t0}))
+            if summary.get("stopped"):
+                raise KeyboardInterrupt
+        with open(os.path.join(folder, "eval.json")) as f:
+            results[name] = json.load(f)
+        with open(wall_file) as f:
+            results[name]["wall_s"] = json.load(f)["wall_s"]
+        results[name]["return_auc"] = _return_auc(os.path.join(folder, "episodes.csv"))
+    return results
+
+
+def _return_auc(episodes_csv):
+    """Mean episode return over all training episodes, per seed (the cumulative reward per episode)."""
+    from rsprior_jax.plots import read_csv
+
+    data = read_csv(episodes_csv)
+    return [float(data["return"][data["seed"] == s].mean()) for s in np.unique(data["seed"])]
+
+
+def _transfer(folder, out, log, n=32):
+    """Export seed 0 of `folder`, reload it with ``policy.load`` and compare its actions with the trainer's."""
+    import jax
+    import jax.numpy as jnp
+
+    from rsprior_jax import export, policy, runner
+
+    path = os.path.join(out, "policy.npz")
+    export.export(folder, path, seed_index=0)
+    pol = policy.load(path)
+    trainer, runs, config, _, _ = runner.load_run(folder)
+    one = lambda tree: jax.tree_util.tree_map(lambda x: x[0], tree)
+    env = trainer.env
+    state = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(7), n))
+    multi = env.num_targets > 1
+    feats = trainer.policy_features(one(runs.s_params), state.obs, state.info["pose"], state.target)
+    q = trainer.q_net.apply(one(runs.q_params), feats, state.target if multi else None)
+    expected = np.asarray(jnp.argmax(q, -1))
+    got = np.array([pol.act(np.asarray(state.obs["camera"][i]), np.asarray(state.obs["lidar"][i]),
+                            target=np.asarray(state.target[i]) if multi else None,
+                            pose=np.asarray(state.info["pose"][i])) for i in range(n)])
+    t0 = time.perf_counter()
+    for i in range(n):
+        pol.act(np.asarray(state.obs["camera"][i]), np.asarray(state.obs["lidar"][i]),
+                target=np.asarray(state.target[i]) if multi else None, pose=np.asarray(state.info["pose"][i]))
+    latency = (time.perf_counter() - t0) / n
+    log(f"transfer: exported policy agrees on {int((got == expected).sum())}/{n} observations")
+    return {"file": os.path.basename(path), "bytes": os.path.getsize(path), "observations": n,
+            "agree": int((got == expected).sum()), "act_latency_ms": latency * 1e3, "env": config.env}
+
+
+def _ms(values, digits=3):
+    values = [v for v in np.atleast_1d(values) if v == v]
+    return f"{np.mean(values):.{digits}f} +- {np.std(values):.{digits}f}" if values else "-"
+
+
+def write_report(out, studies, alias, runs, results, analyses, transfer, args, wall_s):
+    from rsprior_jax import plots
+
+    fig_dir = os.path.join(out, "figures")
+    os.makedirs(fig_dir, exist_ok=True)
+    lines = ["# Reproduction report", "",
+             f"Preset `{args.preset}`, {args.seeds or 'preset'} seeds per experiment, base seed {args.seed}; "
+             f"device {_device()}; total wall time {wall_s:.0f} s (training, analysis and report). "
+             f"Success and crash are over each seed's last 100 training episodes (epsilon-greedy); "
+             f"'greedy' is the final evaluation; return AUC is the mean episode return over all training episodes; "
+             f"+- is the std over seeds.", ""]
+    for study in studies:
+        names = C.STUDIES[study]
+        lines += [f"## {study}", "", "| experiment | about | success | crash | return AUC | greedy success | greedy crash | wall s |",
+                  "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        for name in names:
+            r = results[alias[name]]
+            lines.append(f"| {name}{'' if alias[name] == name else f' (= {alias[name]})'} | {C.EXPERIMENTS[name]['about']} | "
+                         f"{_ms(r['last_success'])} | {_ms(r['last_crash'])} | {_ms(r['return_auc'], 1)} | "
+                         f"{_ms(r['eval_success'])} | {_ms(r['eval_crash'])} | {r['wall_s']:.0f} |")
+        curves = {name: os.path.join(args.runs_dir, alias[name], "episodes.csv") for name in names}
+        png = f"{study}_curves.png"
+        plots.compare_curves(curves, os.path.join(fig_dir, png), title=study)
+        lines += ["", f"![{study} learning curves](figures/{png})", ""]
+        if study == "state_dim":
+            dims = [C.experiment(n, args.preset)[0].state_dim for n in names]
+            crash = [results[alias[n]]["last_crash"] for n in names]
+            plots.errorbar_plot(dims, [np.mean(c) for c in crash], [np.std(c) for c in crash],
+                                os.path.join(fig_dir, "crash_vs_state_dim.png"), "state dimension n",
+                                "crash ratio (last 100 episodes)", "crash ratio vs n", log_x=True)
+            lines += ["![crash ratio vs n](figures/crash_vs_state_dim.png)", ""]
+        shown = [n for n in names if alias[n] in analyses]
+        if shown and study in ANALYSED:
+            lines += ["| experiment | PCA components | GTC mean | KNN-MSE | strongest correlations of the kept PCs |",
+                      "| --- | ---: | ---: | ---: | --- |"]
+            for name in shown:
+                a = analyses[alias[name]]
+                lines.append(f"| {name} | {a['n_components']} | {a['gtc_mean']:.3f} | {a['knn_mse']:.4f} | {_corr_text(a)} |")
+            lines.append("")
+            for name in shown:
+                rel = os.path.join("analysis", alias[name])
+                figs = sorted(f for f in os.listdir(os.path.join(out, rel)) if f.endswith(".png"))
+                lines.append(f"{name}: " + ", ".join(f"[{f}]({rel}/{f})" for f in figs))
+            lines.append("")
+        if study == "robustness":
+            for name in names:
+                rob = analyses.get(alias[name], {}).get("robustness")
+                if rob:
+                    lines += ["Lights off mid-episode (greedy rollouts, mean +- std over seeds): "
+                              f"dark from {rob.get('dark_start_s', 0):.1f} s for {rob.get('dark_seconds', 0):.1f} s; " + "; ".join(
+                                  f"{k.removesuffix('_mean').replace('_', ' ')} {v:.3f} +- {rob.get(k[:-5] + '_std', 0):.3f}"
+                                  for k, v in rob.items() if k.endswith("_mean")), "",
+                        f"![trajectories](analysis/{alias[name]}/robustness.png)", ""]
+        if study == "transfer" and transfer:
+            lines += [f"Exported `{transfer['file']}` ({transfer['bytes']} bytes) from {transfer['env']}: "
+                      f"`policy.load(...).act(image, scan)` agrees with the trainer's greedy action on "
+                      f"{transfer['agree']}/{transfer['observations']} observations; {transfer['act_latency_ms']:.2f} ms per call.", ""]
+    lines += ["## Configs", "", "Each experiment's static config and hyperparameters: `configs/NAME.json`.", ""]
+    cfg_dir = os.path.join(out, "configs")
+    os.makedirs(cfg_dir, exist_ok=True)
+    for name, (cfg, hyp, about) in runs.items():
+        with open(os.path.join(cfg_dir, f"{name}.json"), "w") as f:
+            json.dump({"about": about, "config": dataclasses.asdict(cfg), "hypers": {k: float(v) for k, v in hyp.items()}},
+                      f, indent=2, default=str)
+    with open(os.path.join(out, "REPORT.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+    with open(os.path.join(out, "summary.json"), "w") as f:
+        json.dump({"results": results, "analyses": analyses, "transfer": transfer, "alias": alias, "wall_s": wall_s,
+                   "device": _device(), "preset": args.preset}, f, indent=2, default=float)
+
+
+def _corr_text(a, top=2):
+    parts = []
+    for pc, row in list(a.get("correlations", {}).items())[:max(1, a["n_components"])]:
+        best = sorted(row.items(), key=lambda kv: -abs(kv[1]))[:top]
+        parts.append(f"{pc}: " + ", ".join(f"{k} {v:+.2f}" for k, v in best))
+    return "; ".join(parts)
+
+
+def _device():
+    import jax
+    d = jax.devices()[0]
+    return f"{jax.device_count()} x {d.device_kind} ({d.platform}), jax {jax.__version__}"
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m rsprior_jax.reproduce", description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="default", help="config preset of every experiment: default (GPU) or tiny (CPU)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per experiment (default: the preset's)")
+    p.add_argument("--seed", type=int, default=0, help="base random seed")
+    p.add_argument("--episodes", type=int, default=None, help="episode budget per run (default: the preset's)")
+    p.add_argument("--studies", default=",".join(C.STUDIES), help=f"comma-separated studies (default all: {','.join(C.STUDIES)})")
+    p.add_argument("--out", default="reports", help="report folder (default reports)")
+    p.add_argument("--runs-dir", default=os.path.join("runs", "reproduce"), help="run folders (default runs/reproduce)")
+    p.add_argument("--analysis-episodes", type=int, default=32, help="greedy episodes per seed for the analysis")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    args = p.parse_args(argv)
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    log = lambda msg: print(msg, flush=True)
+    try:
+        import jax
+        jax.config.update("jax_compilation_cache_dir",
+                          os.environ.get("RSPRIOR_JAX_CACHE", os.path.expanduser("~/.cache/rsprior_jax/xla")))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        from rsprior_jax.analysis import analyze_run
+
+        studies = [s.strip() for s in args.studies.split(",") if s.strip()]
+        overrides = {k: v for k, v in (("num_seeds", args.seeds), ("episodes", args.episodes)) if v is not None}
+        alias, runs = plan(studies, args.preset, **overrides)
+        os.makedirs(args.out, exist_ok=True)
+        t0 = time.perf_counter()
+        results = _train_all(runs, args.runs_dir, args.seed, not args.no_progress, log)
+        analyses = {}
+        wanted = sorted({alias[n] for s in studies if s in ANALYSED for n in C.STUDIES[s]})
+        for name in wanted:
+            dest = os.path.join(args.out, "analysis", name)
+            log(f"analysis of {name}")
+            analyses[name] = analyze_run(os.path.join(args.runs_dir, name), episodes=args.analysis_episodes, out=dest,
+                                         log=log)
+            shutil.copy(os.path.join(args.runs_dir, name, "curves.png"), os.path.join(dest, "learning_curves.png"))
+        transfer = None
+        if "transfer" in studies:
+            transfer = _transfer(os.path.join(args.runs_dir, alias[C.STUDIES["transfer"][0]]), args.out, log)
+        write_report(args.out, studies, alias, runs, results, analyses, transfer, args, time.perf_counter() - t0)
+        log(f"report: {os.path.join(args.out, 'REPORT.md')} ({time.perf_counter() - t0:.0f} s)")
+        return 0
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"interrupted; rerun the same command to continue (finished runs are kept in {args.runs_dir}).")
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

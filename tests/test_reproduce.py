@@ -1,0 +1,43 @@
+"""The reproduction pipeline: the plan of every study, and a tiny end-to-end run that resumes."""
+
+import json
+
+import pytest
+
+from rsprior_jax import config as C
+from rsprior_jax import reproduce
+
+
+def test_plan_covers_every_study_and_shares_identical_runs():
+    alias, runs = reproduce.plan(list(C.STUDIES), "tiny")
+    assert set(alias) == {n for names in C.STUDIES.values() for n in names}
+    assert alias["state_dim_5"] == "priors_reward" and "state_dim_5" not in runs
+    assert len(runs) == len(alias) - 1
+    assert runs["two_targets"][0].env == "env1_two_targets" and runs["priors_action"][0].prior_kind == "action"
+    with pytest.raises(ValueError, match="unknown stud"):
+        reproduce.plan(["priors", "nonsense"], "tiny")
+
+
+def test_tiny_reproduction_writes_the_report_and_skips_done_runs(tmp_path, capsys):
+    args = ["--preset", "tiny", "--seeds", "2", "--episodes", "8", "--studies", "priors,robustness,transfer",
+            "--out", str(tmp_path / "reports"), "--runs-dir", str(tmp_path / "runs"), "--analysis-episodes", "3",
+            "--no-progress"]
+    assert reproduce.main(args) == 0
+    out = tmp_path / "reports"
+    report = (out / "REPORT.md").read_text()
+    for section in ("## priors", "## robustness", "## transfer", "priors_action", "Lights off mid-episode"):
+        assert section in report
+    for fig in ("priors_curves.png", "robustness_curves.png", "transfer_curves.png"):
+        assert (out / "figures" / fig).stat().st_size > 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["results"]) == {"priors_reward", "priors_action", "arena_env4"}
+    assert all(len(r["last_crash"]) == 2 for r in summary["results"].values())
+    assert summary["transfer"]["agree"] == summary["transfer"]["observations"]
+    a = summary["analyses"]["priors_reward"]
+    assert a["n_components"] >= 1 and 0 <= a["gtc_mean"] <= 1 and a["knn_mse"] >= 0
+    assert (out / "analysis" / "priors_reward" / "pca.json").is_file()
+    assert json.loads((out / "configs" / "priors_action.json").read_text())["config"]["prior_kind"] == "action"
+
+    capsys.readouterr()
+    assert reproduce.main(args) == 0
+    assert capsys.readouterr().out.count("done before, skipped") == 3
