@@ -61,6 +61,8 @@ class TrainConfig:
     """Gradient steps of each State-Net update."""
     state_batch_size: int = 256
     """Prior-loss minibatch B (B x B pairs); for autoencoder, the reconstruction minibatch."""
+    state_update_mode: str = "vmap"
+    """'vmap': a due State-Net update is computed for all runs at once (kept by the due ones); 'map': per run, in turn."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
 
@@ -77,6 +79,8 @@ class TrainConfig:
             bad("random_episodes", "it must be a non-negative integer")
         if self.buffer_capacity < 2:
             bad("buffer_capacity", "it must be at least 2")
+        if self.state_update_mode not in ("vmap", "map"):
+            bad("state_update_mode", "use 'vmap' or 'map'")
         if self.representation not in REPRESENTATIONS:
             bad("representation", f"use one of {REPRESENTATIONS}")
         if self.prior_kind not in KINDS:

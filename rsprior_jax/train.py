@@ -9,10 +9,11 @@ axis. One lockstep step of every run is:
        on replay data with the prior loss (or, for ``representation="autoencoder"``,
        the reconstruction loss of State-Net + decoder).
 
-The State-Net update sits behind a scalar ``lax.cond`` (any run due?) and a per-run
-``lax.cond`` inside a ``lax.map`` over runs, so it costs nothing on the steps where no
-run is due, and only the due runs pay for it. A ``lax.cond`` under ``vmap`` would run both
-branches at every step.
+The State-Net update sits behind a scalar ``lax.cond`` (any run due?), so it costs nothing
+on the steps where no run is due. When some run is due, ``state_update_mode="vmap"`` (the
+default) computes the update for every run at once and keeps it for the due ones (one wide
+program: on a GPU as fast as one run's update); ``"map"`` runs a per-run ``lax.cond`` inside
+a ``lax.map`` over runs, so only the due runs pay, one after another (less work on a CPU).
 """
 
 from __future__ import annotations
@@ -256,8 +257,16 @@ def make_train(config: TrainConfig) -> Trainer:
                 lambda: (s_params, s_opt, prior_terms, key))
 
         def update(runs):
-            s_params, s_opt, terms, keys = jax.lax.map(
-                per_run, (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms, due))
+            args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms, due)
+            if config.state_update_mode == "map":
+                s_params, s_opt, terms, keys = jax.lax.map(per_run, args)
+            else:  # every run computes the update, the due ones keep it: one wide program instead of R narrow ones
+                def every_run(s_params, s_opt, replay, key, hypers, prior_terms, is_due):
+                    k_use, k_next = jax.random.split(key)
+                    new = (*state_update_one(s_params, s_opt, replay, k_use, hypers), k_next)
+                    old = (s_params, s_opt, prior_terms, key)
+                    return jax.tree_util.tree_map(lambda a, b: jnp.where(is_due, a, b), new, old)
+                s_params, s_opt, terms, keys = jax.vmap(every_run)(*args)
             return runs.replace(
                 s_params=s_params, s_target=s_params, s_opt=s_opt, prior_terms=terms, key=keys,
                 state_updates=runs.state_updates + due, next_state_update=runs.next_state_update + due * config.state_update_every)

@@ -1,6 +1,10 @@
 """The sweep: grid parsing, a 2x2 grid x 2 seeds sharded over 4 forced host devices, and an
 interrupted (SIGINT mid-chunk, then a chunk limit) sweep on one device that resumes to the
-same results per (grid point, seed)."""
+same results per (grid point, seed) as the uninterrupted one.
+
+On the CPU backend the results are not bit-identical across forced host device counts
+(XLA's threaded CPU convolutions of the batched State-Net update sum in another order), so
+the resume is compared on one device."""
 
 import csv
 import os
@@ -92,7 +96,11 @@ def test_sharded_sweep_and_interrupted_resume_agree(tmp_path):
         assert rows[(point, "0")]["return_auc"] != rows[(point, "1")]["return_auc"]
     assert len({rows[(p, "0")]["mean_return"] for p in "0123"}) > 1  # the weights matter
 
-    # One device, 2 runs per chunk: SIGINT in the first chunk, then a chunk limit, then the rest.
+    # One device, 2 runs per chunk: uninterrupted; then SIGINT in the first chunk, a chunk limit, the rest.
+    plain = tmp_path / "plain"
+    r = _sweep(plain, "--chunk-size", "2")
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = _results(plain)
     out = tmp_path / "resumed"
     cmd = [sys.executable, "-m", "rsprior_jax.sweep", *ARGS, "--out", str(out), "--chunk-size", "2"]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=_env(1), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
