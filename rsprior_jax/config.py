@@ -133,6 +133,7 @@ PRESETS = {
     "tiny": TrainConfig(num_seeds=2, num_envs=4, episodes=24, buffer_capacity=400, chunk_steps=25,
                         batch_size=32, updates_per_step=1, target_period=50, random_episodes=8,
                         state_update_every=8, state_update_steps=10, state_batch_size=32, eval_episodes=4,
+                        state_update_mode="map",  # on a CPU, computing every run's update costs R times the work
                         env_overrides=(("n_beams", 40), ("max_steps", 60))),
 }
 

@@ -159,3 +159,21 @@ def test_experiment_overrides_and_errors():
         C.experiment("true_pose", bogus=1)
     with pytest.raises(ValueError, match="reward='smell'"):
         C.experiment("true_pose", reward="smell")
+
+
+def test_state_update_modes_agree():
+    """'vmap' (every run computes, due runs keep) and 'map' (due runs in turn) give the same update."""
+    import numpy as np
+
+    out = {}
+    for mode in ("vmap", "map"):
+        cfg = C.preset("tiny", episodes=8, random_episodes=4, state_update_every=4, state_update_mode=mode)
+        tr = make_train(cfg)
+        h = {k: jnp.broadcast_to(v, (2,)) for k, v in C.hypers().items()}
+        runs = tr.init(jax.random.split(jax.random.PRNGKey(3), 2), h)
+        while int(np.asarray(runs.state_updates).min()) < 1:
+            runs, m = tr.chunk(runs)
+        out[mode] = (np.asarray(runs.state_updates), {k: np.asarray(v) for k, v in m["prior_terms"].items()})
+    assert (out["vmap"][0] == out["map"][0]).all()
+    for k, v in out["vmap"][1].items():
+        np.testing.assert_allclose(v, out["map"][1][k], rtol=5e-3, atol=1e-5, err_msg=k)  # float32 batched vs single
