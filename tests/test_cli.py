@@ -36,6 +36,9 @@ def test_train_tiny_writes_run_folder(tmp_path):
     (("train", "--preset", "tiny", "--set", "bogus=1"), "unknown config option"),
     (("train", "--preset", "huge"), "unknown preset"),
     (("train", "--preset", "tiny", "--env-set", "n_beams=0"), "n_beams=0"),
+    (("train", "--preset", "tiny", "--hyper", "w_causality=-1"), "w_causality=-1"),
+    (("train", "--preset", "tiny", "--set", "batch_size=100000"), "replay capacity"),
+    (("train", "--preset", "tiny", "--set", "num_envs=0"), "num_envs=0"),
 ])
 def test_bad_input_is_one_sentence(args, needle):
     r = _cli(*args, timeout=120)
@@ -47,3 +50,10 @@ def test_bad_input_is_one_sentence(args, needle):
 def test_unknown_option_exits_nonzero():
     r = _cli("train", "--frobnicate", timeout=60)
     assert r.returncode == 2 and "unrecognized arguments" in r.stderr
+
+
+def test_malformed_arena_on_the_cli(tmp_path):
+    bad = tmp_path / "broken.xml"
+    bad.write_text("<mujoco><worldbody><geom type='box'</worldbody></mujoco>")
+    r = _cli("train", "--env", str(bad), "--preset", "tiny", timeout=120)
+    assert r.returncode == 2 and str(bad) in r.stderr and "Traceback" not in r.stderr
