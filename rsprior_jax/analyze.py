@@ -40,10 +40,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     try:
-        import jax
-        cache = os.environ.get("RSPRIOR_JAX_CACHE", os.path.expanduser("~/.cache/rsprior_jax/xla"))
-        jax.config.update("jax_compilation_cache_dir", cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        from rsprior_jax import enable_compile_cache
+        enable_compile_cache()
         from rsprior_jax.analysis import analyze_run
         r = analyze_run(args.run_dir, episodes=args.episodes, seed_index=args.seed_index,
                         lights_off=args.lights_off, knn_k=args.knn_k, variance_threshold=args.variance_threshold,

@@ -230,10 +230,8 @@ def main(argv=None):
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     log = lambda msg: print(msg, flush=True)
     try:
-        import jax
-        jax.config.update("jax_compilation_cache_dir",
-                          os.environ.get("RSPRIOR_JAX_CACHE", os.path.expanduser("~/.cache/rsprior_jax/xla")))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        from rsprior_jax import enable_compile_cache
+        enable_compile_cache()
         from rsprior_jax.analysis import analyze_run
 
         studies = [s.strip() for s in args.studies.split(",") if s.strip()]

@@ -418,9 +418,8 @@ def main(argv=None):
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     try:
         from rsprior_jax import envs
-        jax.config.update("jax_compilation_cache_dir",
-                          os.environ.get("RSPRIOR_JAX_CACHE", os.path.expanduser("~/.cache/rsprior_jax/xla")))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        from rsprior_jax import enable_compile_cache
+        enable_compile_cache()
         grid = parse_grid(args.grid)
         if args.seeds < 1:
             raise ValueError(f"--seeds {args.seeds} is invalid; it must be a positive integer.")
