@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
-# One GPU: the training benchmark (default preset; state update vmap vs map; one run alone;
-# sequential training baseline) and a 16-point x 3-seed sweep on env1. Results into $OUT.
+# One GPU: a 16-point x 3-seed sweep on env1, then the training benchmark (default preset,
+# one run alone, the sequential training baseline). Results into $OUT, written as they come.
 set -u
 OUT=${OUT:-results/gpu}
 mkdir -p "$OUT"
 export RSPRIOR_JAX_CACHE=${RSPRIOR_JAX_CACHE:-/tmp/rsprior_xla}
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
-python -m rsprior_jax.bench --sections train,runs,seq_train --runs 1 --seq-train-steps 200 \
-  --json "$OUT/bench_train.json" 2> "$OUT/bench_train.err" | tee "$OUT/bench_train.txt"
-python -m rsprior_jax.sweep --env env1 --seeds 3 --out "$OUT/sweep" --no-progress --overwrite \
+/usr/bin/time -f "%e s wall" python -m rsprior_jax.sweep --env env1 --seeds 3 --out "$OUT/sweep" --no-progress --overwrite \
   --grid 'w_temporal=1,3 w_proportionality=5,15 w_causality=5,15 w_repeatability=5,15 w_reg=3' \
   2> "$OUT/sweep.err" | tee "$OUT/sweep.txt"
 rm -rf "$OUT/sweep/inflight"
+python -m rsprior_jax.bench --sections train,runs,seq_train --runs 1 --seq-train-steps 200 \
+  --json "$OUT/bench_train.json" 2> "$OUT/bench_train.err" | tee "$OUT/bench_train.txt"
