@@ -28,17 +28,22 @@ def pca_variance(png: str, ratios: np.ndarray, k: int, threshold: float, title: 
     plt.close(fig)
 
 
-def tsne(png: str, embedding: np.ndarray, colour: np.ndarray, label: str, title: str = "", cmap: str = "viridis"):
-    """A 2-D t-SNE embedding [N, 2] of the learned states, coloured by a ground-truth value [N]."""
-    fig, ax = plt.subplots(figsize=(5.4, 4.6))
-    sc = ax.scatter(embedding[:, 0], embedding[:, 1], c=colour, s=6, cmap=cmap)
-    fig.colorbar(sc, ax=ax, label=label)
+def _save_embedding(fig, ax, png, title):
+    """Axes without ticks (embedding coordinates mean nothing), title, save, close."""
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_title(title)
     fig.tight_layout()
     fig.savefig(png, dpi=110)
     plt.close(fig)
+
+
+def tsne(png: str, embedding: np.ndarray, colour: np.ndarray, label: str, title: str = "", cmap: str = "viridis"):
+    """A 2-D t-SNE embedding [N, 2] of the learned states, coloured by a ground-truth value [N]."""
+    fig, ax = plt.subplots(figsize=(5.4, 4.6))
+    sc = ax.scatter(embedding[:, 0], embedding[:, 1], c=colour, s=6, cmap=cmap)
+    fig.colorbar(sc, ax=ax, label=label)
+    _save_embedding(fig, ax, png, title)
 
 
 def tsne_groups(png: str, embedding: np.ndarray, group: np.ndarray, names: list[str], title: str = ""):
@@ -47,12 +52,7 @@ def tsne_groups(png: str, embedding: np.ndarray, group: np.ndarray, names: list[
     for g, name in enumerate(names):
         ax.scatter(*embedding[group == g].T, s=6, color=f"C{g % 10}", label=name)
     ax.legend(fontsize=8, markerscale=2)
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    _save_embedding(fig, ax, png, title)
 
 
 def _arena(ax, spec, reach_distance):
