@@ -4,7 +4,9 @@
     python -m rsprior_jax.bench --quick               # CPU-sized run
     python -m rsprior_jax.bench --json results.json   # also write machine-readable results
 
-Env-only throughput: ``jax.vmap(env.step)`` with random actions inside a ``jax.lax.scan``
+Env-only throughput: ``env.step_batch`` (``--step batch``, the default: the next episodes'
+first observations only where episodes ended) or ``jax.vmap(env.step)`` (``--step vmap``:
+every env observed twice per step) with random actions inside a ``jax.lax.scan``
 chunk of ``--scan-length`` steps, jitted with the state donated; one env step is physics +
 LiDAR + camera + crash check + reward + auto-reset. Per configuration the chunk is compiled
 ahead of time (timed apart), run twice as warm-up, then timed ``--repeats`` times with
@@ -74,9 +76,9 @@ def device_info() -> dict:
             "host": platform.node(), "host_cpus": os.cpu_count(), "host_processor": platform.processor() or platform.machine()}
 
 
-def env_chunk(env, batch_size: int, scan_length: int):
-    """jit(state, key) -> state after `scan_length` vmapped env steps with random actions."""
-    step = jax.vmap(env.step)
+def env_chunk(env, batch_size: int, scan_length: int, step_kind: str = "batch"):
+    """jit(state, key) -> state after `scan_length` batched env steps with random actions."""
+    step = env.step_batch if step_kind == "batch" else jax.vmap(env.step)
 
     def chunk(state, key):
         def body(s, k):
@@ -87,13 +89,14 @@ def env_chunk(env, batch_size: int, scan_length: int):
     return jax.jit(chunk, donate_argnums=0)
 
 
-def bench_env(env, batch_size: int, scan_length: int, repeats: int, warmup: int = WARMUP_RUNS, seed: int = 0) -> dict:
+def bench_env(env, batch_size: int, scan_length: int, repeats: int, warmup: int = WARMUP_RUNS, seed: int = 0,
+              step_kind: str = "batch") -> dict:
     """Env-only steps/s of `env` (a ``NavEnv``) at one batch size."""
     key = jax.random.PRNGKey(seed)
     key, k_reset = jax.random.split(key)
     state = jax.block_until_ready(jax.jit(jax.vmap(env.reset))(jax.random.split(k_reset, batch_size)))
     start = time.perf_counter()
-    run = env_chunk(env, batch_size, scan_length).lower(state, key).compile()
+    run = env_chunk(env, batch_size, scan_length, step_kind).lower(state, key).compile()
     compile_s = time.perf_counter() - start
     for _ in range(warmup):
         key, k = jax.random.split(key)
@@ -106,7 +109,7 @@ def bench_env(env, batch_size: int, scan_length: int, repeats: int, warmup: int 
         times.append(time.perf_counter() - start)
     if not np.all(np.isfinite(np.asarray(state.qpos))):
         raise RuntimeError(f"non-finite robot poses after the {env.config.physics} benchmark at batch {batch_size}.")
-    return {"physics": env.config.physics, "batch_size": batch_size, "scan_length": scan_length,
+    return {"physics": env.config.physics, "step": step_kind, "batch_size": batch_size, "scan_length": scan_length,
             "env_steps_per_run": batch_size * scan_length, "compile_s": compile_s, "warmup_runs": warmup,
             "times_s": times, "steps_per_s": _rates(times, batch_size * scan_length)}
 
@@ -208,6 +211,7 @@ def parse_args(argv=None):
     p.add_argument("--scan-length", type=int, default=None, help=f"env steps per jitted scan chunk (default {FULL['scan_length']}; quick {QUICK['scan_length']})")
     p.add_argument("--repeats", type=int, default=None, help=f"timed repeats (default {FULL['repeats']}; quick {QUICK['repeats']})")
     p.add_argument("--seq-steps", type=int, default=None, help=f"steps per sequential baseline run (default {FULL['seq_steps']}; quick {QUICK['seq_steps']})")
+    p.add_argument("--step", default="batch", help="env step(s) to time: batch (env.step_batch), vmap (jax.vmap(env.step)), or both: batch,vmap")
     p.add_argument("--no-sequential", action="store_true", help="skip the sequential baseline")
     p.add_argument("--n-beams", type=int, default=None, help="LiDAR beams (default: the env's, 360)")
     p.add_argument("--camera-width", type=int, default=None)
@@ -229,6 +233,9 @@ def parse_args(argv=None):
             setattr(args, name, value)
     args.physics = tuple(x.strip() for x in args.physics.split(",") if x.strip())
     args.sections = tuple(x.strip() for x in args.sections.split(",") if x.strip())
+    args.step = tuple(x.strip() for x in args.step.split(",") if x.strip())
+    if not args.step or set(args.step) - {"batch", "vmap"}:
+        p.error("--step takes batch, vmap or batch,vmap")
     unknown = sorted(set(args.sections) - set(SECTIONS))
     if unknown:
         p.error(f"unknown section(s) {', '.join(unknown)}; use some of {', '.join(SECTIONS)}")
@@ -246,18 +253,18 @@ def _table(report) -> str:
              f"{dev['host_cpus']} CPUs; jax {report['versions']['jax']}, mujoco {report['versions']['mujoco']}",
              f"env {cfg['env']}: {cfg['n_beams']} beams, camera {cfg['camera_width']}x{cfg['camera_height']}, "
              f"{cfg['substeps']} substeps; scan length {cfg['scan_length']}, {cfg['repeats']} repeats",
-             f"{'physics':<12}{'batch':>7}{'compile s':>11}{'steps/s':>13}{'min':>13}{'max':>13}{'x seq':>9}"]
+             f"{'physics/step':<16}{'batch':>7}{'compile s':>11}{'steps/s':>13}{'min':>13}{'max':>13}{'x seq':>9}"]
     seq = report.get("sequential")
     if seq:
         r = seq["steps_per_s"]
-        lines.append(f"{'sequential':<12}{1:>7}{'-':>11}{r['median']:>13,.1f}{r['min']:>13,.1f}{r['max']:>13,.1f}{1.0:>9.1f}")
+        lines.append(f"{'sequential':<16}{1:>7}{'-':>11}{r['median']:>13,.1f}{r['min']:>13,.1f}{r['max']:>13,.1f}{1.0:>9.1f}")
     for res in report["env"]:
         if "error" in res:
-            lines.append(f"{res['physics']:<12}{res['batch_size']:>7}  failed: {res['error']}")
+            lines.append(f"{res['physics'] + '/' + res['step']:<16}{res['batch_size']:>7}  failed: {res['error']}")
             continue
         r = res["steps_per_s"]
         ratio = f"{res['speedup_vs_sequential']:>9.1f}" if res.get("speedup_vs_sequential") else f"{'-':>9}"
-        lines.append(f"{res['physics']:<12}{res['batch_size']:>7}{res['compile_s']:>11.1f}{r['median']:>13,.1f}"
+        lines.append(f"{res['physics'] + '/' + res['step']:<16}{res['batch_size']:>7}{res['compile_s']:>11.1f}{r['median']:>13,.1f}"
                      f"{r['min']:>13,.1f}{r['max']:>13,.1f}{ratio}")
     tr = report.get("train")
     if tr:
@@ -305,16 +312,16 @@ def main(argv=None) -> dict:
             print(f"sequential baseline: {args.repeats} x {args.seq_steps} steps ...", file=sys.stderr, flush=True)
             report["sequential"] = bench_sequential(args.env, args.seq_steps, args.repeats, args.seed, **overrides)
         seq_rate = report["sequential"]["steps_per_s"]["median"] if report["sequential"] else None
-        for physics in args.physics:
+        for physics, step_kind in [(p, s) for p in args.physics for s in args.step]:
             env = envs.make(args.env, physics=physics, **overrides)
             for batch in args.batch_sizes:
-                print(f"{physics}, batch {batch} ...", file=sys.stderr, flush=True)
+                print(f"{physics} ({step_kind} step), batch {batch} ...", file=sys.stderr, flush=True)
                 try:
-                    res = bench_env(env, batch, args.scan_length, args.repeats, seed=args.seed)
+                    res = bench_env(env, batch, args.scan_length, args.repeats, seed=args.seed, step_kind=step_kind)
                 except jax.errors.JaxRuntimeError as e:  # out of device memory at a big batch: note it, go on
                     if "RESOURCE_EXHAUSTED" not in str(e):
                         raise
-                    res = {"physics": physics, "batch_size": batch, "error": str(e).splitlines()[0][:200]}
+                    res = {"physics": physics, "step": step_kind, "batch_size": batch, "error": str(e).splitlines()[0][:200]}
                 if seq_rate and "error" not in res:
                     res["speedup_vs_sequential"] = res["steps_per_s"]["median"] / seq_rate
                 report["env"].append(res)

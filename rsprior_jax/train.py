@@ -4,7 +4,7 @@ All runs (seeds, or sweep points) advance together: each run has its own environ
 replay, networks, optimisers, exploration and hyperparameters, stacked on a leading run
 axis. One lockstep step of every run is:
 
-    epsilon-greedy act -> vmap(env.step) -> replay insert -> DDQN update(s)
+    epsilon-greedy act -> env.step_batch (vmapped step) -> replay insert -> DDQN update(s)
     -> (when the run has completed its next K episodes) a State-Net update of E steps
        on replay data with the prior loss (or, for ``representation="autoencoder"``,
        the reconstruction loss of State-Net + decoder).
@@ -182,7 +182,7 @@ def make_train(config: TrainConfig) -> Trainer:
         q = q_values(run.q_params, feats, es.target)
         eps = jnp.where(run.episodes >= config.random_episodes, run.hypers["eps"], 1.0)
         action = ddqn.epsilon_greedy(k_act, q, eps)
-        new = jax.vmap(env.step)(es, action)
+        new = env.step_batch(es, action)
         replay = buffer.insert(run.replay, dict(
             obs=es.obs, next_obs=new.next_obs, action=action, reward=new.reward, terminated=new.terminated,
             truncated=new.truncated, pose=es.info["pose"], next_pose=new.info["next_pose"], target=es.target))
@@ -297,7 +297,7 @@ def make_train(config: TrainConfig) -> Trainer:
             es, finished, ret, reached, crashed, length = carry
             feats = features(run.s_params, es.obs, es.info["pose"], es.target)
             action = jnp.argmax(q_values(run.q_params, feats, es.target), -1)
-            new = jax.vmap(env.step)(es, action)
+            new = env.step_batch(es, action)
             live = ~finished
             ret = ret + live * new.reward
             length = length + live

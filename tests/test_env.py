@@ -762,3 +762,30 @@ def test_seeds_reproduce():
     assert len({tuple(r) for r in q}) == 4
     assert np.all(np.abs(q[:, 0] + 0.9) <= 0.3 + 1e-6) and np.all(np.abs(q[:, 1]) <= 0.8 + 1e-6)
     assert np.all(np.abs(q[:, 2]) <= math.pi)
+
+
+@pytest.mark.parametrize("reset_fraction", [1 / 16, 1 / 32])
+def test_step_batch_equals_vmapped_step(reset_fraction):
+    """Observing only the envs that restarted gives exactly vmap(step): with staggered episode
+    ends (few restarts per step: the gathered path) and with every episode ending at once (the
+    fallback that observes all)."""
+    env = envs.make("env1", n_beams=40, max_steps=40)
+    n = 32
+    a = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))
+    a = a.replace(step_count=jax.random.randint(jax.random.PRNGKey(2), (n,), 0, 40))  # staggered ends
+    b = a
+    vstep = jax.jit(jax.vmap(env.step))
+    bstep = jax.jit(lambda s, act: env.step_batch(s, act, reset_fraction=reset_fraction))
+    key, restarts = jax.random.PRNGKey(1), []
+    for t in range(30):
+        if t == 20:  # every episode ends on the next step
+            a = a.replace(step_count=jnp.full(n, 39))
+            b = b.replace(step_count=jnp.full(n, 39))
+        key, k = jax.random.split(key)
+        act = jax.random.randint(k, (n,), 0, env.num_actions)
+        a, b = vstep(a, act), bstep(b, act)
+        restarts.append(int(jnp.sum(a.terminated | a.truncated)))
+        same = jax.tree_util.tree_map(lambda x, y: bool(jnp.array_equal(x, y)), a, b)
+        assert all(jax.tree_util.tree_leaves(same)), same
+    m = math.ceil(reset_fraction * n)
+    assert max(restarts) == n and any(0 < r <= m for r in restarts)

@@ -138,30 +138,35 @@ class NavEnv:
         heading_error = jnp.mod(bearing - pose[2] + jnp.pi, 2 * jnp.pi) - jnp.pi
         return distance, heading_error
 
-    def reset(self, key, lights_off=False) -> EnvState:
+    def _start(self, key, lights_off):
+        """A new episode's state without its observation -> (state, observation key)."""
         k_pos, k_yaw, k_target, k_obs, k_next = jax.random.split(key, 5)
         xy = self.spec.start_center + self.spec.start_half * jax.random.uniform(k_pos, (2,), minval=-1.0, maxval=1.0)
         yaw = self.config.start_yaw_range * jax.random.uniform(k_yaw, (), minval=-1.0, maxval=1.0)
         qpos = jnp.concatenate([xy, yaw[None]]).astype(jnp.float32)
         target = self._targets[jax.random.randint(k_target, (), 0, self.num_targets)]
         lights_off = jnp.asarray(lights_off, bool)
-        obs = self.observe(qpos, lights_off, k_obs)
         distance, heading_error = self._geometry(qpos, target)
         false = jnp.zeros((), bool)
         info = {"pose": qpos, "next_pose": qpos, "target": target, "distance": distance,
                 "heading_error": heading_error, "crashed": false, "reached": false,
                 "episode_return": jnp.zeros((), jnp.float32), "episode_length": jnp.zeros((), jnp.int32)}
-        return EnvState(qpos=qpos, qvel=jnp.zeros(3, jnp.float32), target=target, obs=obs, next_obs=obs,
-                        reward=jnp.zeros((), jnp.float32), terminated=false, truncated=false,
-                        step_count=jnp.zeros((), jnp.int32), lights_off=lights_off, key=k_next, info=info)
+        blank = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), self.observation_spec())
+        state = EnvState(qpos=qpos, qvel=jnp.zeros(3, jnp.float32), target=target, obs=blank, next_obs=blank,
+                         reward=jnp.zeros((), jnp.float32), terminated=false, truncated=false,
+                         step_count=jnp.zeros((), jnp.int32), lights_off=lights_off, key=k_next, info=info)
+        return state, k_obs
 
-    def step(self, state: EnvState, action) -> EnvState:
-        """Apply `action` [] int32, then auto-reset if the episode ended.
+    def reset(self, key, lights_off=False) -> EnvState:
+        state, k_obs = self._start(key, lights_off)
+        obs = self.observe(state.qpos, state.lights_off, k_obs)
+        return state.replace(obs=obs, next_obs=obs)
 
-        ``info`` after a step: ``next_pose`` is the pose the action led to; ``crashed``,
-        ``reached``, ``episode_return`` and ``episode_length`` describe that transition and
-        its episode so far; ``pose``, ``target``, ``distance`` and ``heading_error`` describe
-        the state of ``obs`` (the new episode's start after a reset).
+    def _advance(self, state: EnvState, action):
+        """The step without the next episode's first observation.
+
+        -> (stepped: the transition's state, obs = next_obs; restarted: the next episode's start
+        with ``obs`` still to be observed at ``restarted.qpos`` with key ``k_reset_obs``; done).
         """
         c = self.config
         key, k_obs, k_reset = jax.random.split(state.key, 3)
@@ -187,11 +192,50 @@ class NavEnv:
             info={"pose": qpos, "next_pose": qpos, "target": state.target, "distance": distance,
                   "heading_error": heading_error, "crashed": crashed, "reached": reached,
                   "episode_return": ep_return, "episode_length": step_count})
-        fresh = self.reset(k_reset, state.lights_off)
-        done = terminated | truncated
+        fresh, k_reset_obs = self._start(k_reset, state.lights_off)
         restarted = stepped.replace(
-            qpos=fresh.qpos, qvel=fresh.qvel, target=fresh.target, obs=fresh.obs,
-            step_count=fresh.step_count, key=key,
+            qpos=fresh.qpos, qvel=fresh.qvel, target=fresh.target, step_count=fresh.step_count, key=key,
             info={**stepped.info, "pose": fresh.info["pose"], "target": fresh.target,
                   "distance": fresh.info["distance"], "heading_error": fresh.info["heading_error"]})
+        return stepped, restarted, k_reset_obs, terminated | truncated
+
+    @staticmethod
+    def _select(done, restarted, stepped):
         return jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), restarted, stepped)
+
+    def step(self, state: EnvState, action) -> EnvState:
+        """Apply `action` [] int32, then auto-reset if the episode ended.
+
+        ``info`` after a step: ``next_pose`` is the pose the action led to; ``crashed``,
+        ``reached``, ``episode_return`` and ``episode_length`` describe that transition and
+        its episode so far; ``pose``, ``target``, ``distance`` and ``heading_error`` describe
+        the state of ``obs`` (the new episode's start after a reset).
+        """
+        stepped, restarted, k_obs, done = self._advance(state, action)
+        restarted = restarted.replace(obs=self.observe(restarted.qpos, restarted.lights_off, k_obs))
+        return self._select(done, restarted, stepped)
+
+    def step_batch(self, states: EnvState, actions, reset_fraction: float = 1 / 16) -> EnvState:
+        """``jax.vmap(step)`` over a batch [N], observing the next episodes' starts only where one began.
+
+        Under ``vmap``, ``step`` observes every env twice (the action's result and a fresh
+        start, kept only where the episode ended). Here the fresh starts are observed for at
+        most ``ceil(reset_fraction * N)`` envs gathered by ``jnp.nonzero``; if more episodes
+        ended in this step, all N are observed. Same result as ``jax.vmap(step)``.
+        """
+        n = actions.shape[0]
+        m = max(1, min(n, math.ceil(reset_fraction * n)))
+        stepped, restarted, k_obs, done = jax.vmap(self._advance)(states, actions)
+        observe = jax.vmap(self.observe)
+
+        def few(_):
+            (idx,) = jnp.nonzero(done, size=m, fill_value=n)  # n: out of range, dropped on scatter
+            sub = observe(restarted.qpos[jnp.minimum(idx, n - 1)], restarted.lights_off[jnp.minimum(idx, n - 1)],
+                          k_obs[jnp.minimum(idx, n - 1)])
+            return jax.tree_util.tree_map(lambda full, part: full.at[idx].set(part, mode="drop"), stepped.obs, sub)
+
+        def every(_):
+            return observe(restarted.qpos, restarted.lights_off, k_obs)
+
+        obs = jax.lax.cond(jnp.sum(done) <= m, few, every, None)
+        return jax.vmap(self._select)(done, restarted.replace(obs=obs), stepped)
