@@ -74,7 +74,7 @@ def _train_all(runs, runs_dir, seed, progress, log):
             before = json.load(open(wall_file))["wall_s"] if os.path.isfile(wall_file) else 0.0
             t0 = time.perf_counter()
             summary = runner.train(None if resume else cfg, None if resume else hyp, folder, seed=seed, resume=resume,
-                                   overwrite=not resume, progress=progress, log=log)
+                                   overwrite=not resume, progress=progress, log=log, keep_checkpoints=1)
             runner._atomic_write(wall_file, json.dumps({"wall_s": before + time.perf_counter() - t0}))
             if summary.get("stopped"):
                 raise KeyboardInterrupt

@@ -135,10 +135,11 @@ def _episodes_table(runs):
 
 def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int = 0, resume: bool = False,
           overwrite: bool = False, progress: bool = True, checkpoint_every_s: float = 120.0, max_chunks: int | None = None,
-          log=print) -> dict:
+          log=print, keep_checkpoints: int = 2) -> dict:
     """Train ``config.num_seeds`` runs into folder `out`; returns the final summary.
 
     ``max_chunks`` stops early (after saving a checkpoint), as an interruption would.
+    ``keep_checkpoints`` is how many checkpoints stay on disk (each holds the replay).
     """
     import orbax.checkpoint as ocp
     from tensorboardX import SummaryWriter
@@ -154,7 +155,7 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
     hyp = {k: jnp.broadcast_to(jnp.float32(v), (R,)) for k, v in hypers.items()}
     runs = trainer.init(jax.random.split(jax.random.PRNGKey(seed), R), hyp)
     ckpt_dir = os.path.abspath(os.path.join(out, "checkpoints"))
-    manager = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True))
+    manager = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(max_to_keep=keep_checkpoints, create=True))
     rows, timing, chunk = [], [], 0
     if resume and manager.latest_step() is not None:
         chunk = manager.latest_step()

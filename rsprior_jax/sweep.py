@@ -108,10 +108,11 @@ def device_budget_bytes() -> int:
     return ram // 4 // max(1, jax.local_device_count())
 
 
-# The live set of a chunk is about this many copies of the state: the donated input and its
-# output share buffers, but the replay sample gathers, the State-Net update's batch and XLA's
-# scan carries add temporaries. Measured on the GPU: see BENCHMARKS.md.
-MEMORY_FACTOR = 3.0
+# The live set of a chunk in copies of the state: the donated input and its output share
+# buffers; the replay gathers, the State-Net update's batch and the scan carries add
+# temporaries. XLA's memory analysis of the default preset's chunk on the CPU gives 1.075
+# (578 MiB of state per run, 42 MiB of temporaries); 1.5 leaves room for other backends.
+MEMORY_FACTOR = 1.5
 
 
 def auto_chunk_size(config, total_runs, n_devices, budget=None) -> int:
