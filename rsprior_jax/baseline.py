@@ -263,16 +263,16 @@ class SequentialLearner:
     """The training loop the classic way, for the benchmark's baseline.
 
     One ``SequentialNavEnv`` (CPU MuJoCo, Python loops over beams and pixels), a NumPy
-    replay, and the trainer's State-Net and Q-Net with the same sizes: per env step one
-    jitted forward pass for the epsilon-greedy action and ``updates_per_step`` jitted DDQN
-    updates on minibatches gathered from the NumPy replay. The State-Net update (prior loss,
+    replay, and the trainer's State-Net and Q-Net with the same sizes and default
+    hyperparameters: per env step one jitted forward pass for the epsilon-greedy action, and
+    jitted DDQN updates on minibatches gathered from the NumPy replay at the trainer's ratio
+    (``updates_per_step`` per ``num_envs`` transitions). The State-Net update (prior loss,
     ``state_update_steps`` jitted steps on consecutive replay pairs) is timed apart by
     :meth:`time_state_update` and amortised by the caller at the trainer's schedule.
     """
 
     def __init__(self, config, seed: int = 0):
         import jax
-        import jax.numpy as jnp
         import optax
 
         from rsprior_jax import ddqn, priors
@@ -288,7 +288,10 @@ class SequentialLearner:
         self.s_params = state_net.init(k_s, cam, lid)
         self.q_params = q_net.init(k_q, state_net.apply(self.s_params, cam, lid))
         self.q_target = self.q_params
-        tx = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(1e-3))
+        from rsprior_jax.config import hypers
+
+        h = hypers()  # the defaults the trainer uses
+        tx = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(float(h["lr_q"])))
         self.q_opt, self.s_opt = tx.init(self.q_params), tx.init(self.s_params)
         cap = config.buffer_capacity
         self.replay = {"camera": np.zeros((cap, *cam.shape[1:]), np.uint8), "lidar": np.zeros((cap, lid.shape[1]), np.float32),
@@ -296,6 +299,7 @@ class SequentialLearner:
                        "next_lidar": np.zeros((cap, lid.shape[1]), np.float32), "action": np.zeros(cap, np.int32),
                        "reward": np.zeros(cap, np.float32), "terminated": np.zeros(cap, bool), "done": np.zeros(cap, bool)}
         self.size = self.head = self.updates = 0
+        self.owed = 0.0
         self.obs, self.episode_lengths = obs, []
 
         @jax.jit
@@ -307,8 +311,8 @@ class SequentialLearner:
             def loss_fn(p):
                 s, s2 = state_net.apply(s_params, b["camera"], b["lidar"]), state_net.apply(s_params, b["next_camera"], b["next_lidar"])
                 target = ddqn.double_q_target(jax.lax.stop_gradient(q_net.apply(p, s2)), q_net.apply(q_target, s2),
-                                              b["reward"], b["terminated"], 0.95)
-                return ddqn.td_loss(q_net.apply(p, s), b["action"], target, 1.0)[0]
+                                              b["reward"], b["terminated"], h["gamma"])
+                return ddqn.td_loss(q_net.apply(p, s), b["action"], target, h["huber_delta"])[0]
             grads = jax.grad(loss_fn)(q_params)
             updates, q_opt = tx.update(grads, q_opt, q_params)
             return optax.apply_updates(q_params, updates), q_opt
@@ -318,8 +322,8 @@ class SequentialLearner:
             def loss_fn(p):
                 s, s2 = state_net.apply(p, first["camera"], first["lidar"]), state_net.apply(p, first["next_camera"], first["next_lidar"])
                 losses = priors.prior_losses(s, s2, first["reward"], second["reward"], first["action"], ~first["done"],
-                                             config.prior_kind, 0.05, 0.05)
-                return priors.total_loss(losses, {k: jnp.float32(v) for k, v in priors.DEFAULT_WEIGHTS.items()}, p)[0]
+                                             config.prior_kind, h["reward_change_tol"], h["reward_diff_tol"])
+                return priors.total_loss(losses, {k: h[k] for k in priors.DEFAULT_WEIGHTS}, p)[0]
             grads = jax.grad(loss_fn)(s_params)
             updates, s_opt = tx.update(grads, s_opt, s_params)
             return optax.apply_updates(s_params, updates), s_opt
@@ -330,7 +334,7 @@ class SequentialLearner:
         return {k: v[idx] for k, v in self.replay.items()}
 
     def step(self, eps: float = 0.1):
-        """One env step: act, simulate, store, ``updates_per_step`` DDQN updates once a batch is stored."""
+        """One env step: act, simulate, store, and the DDQN updates it is owed once a batch is stored."""
         import jax
 
         q = np.asarray(self._act(self.s_params, self.q_params, self.obs["camera"][None], self.obs["lidar"][None]))
@@ -347,7 +351,11 @@ class SequentialLearner:
             self.episode_lengths.append(info["episode_length"])
         self.obs = obs
         if self.size >= self.config.batch_size:
-            for _ in range(self.config.updates_per_step):
+            # The trainer does updates_per_step updates per lockstep step of num_envs transitions:
+            # the same number of updates per transition here.
+            self.owed += self.config.updates_per_step / self.config.num_envs
+            while self.owed >= 1.0:
+                self.owed -= 1.0
                 b = self._batch(self.rng.integers(self.size, size=self.config.batch_size))
                 self.q_params, self.q_opt = self._q_update(self.q_params, self.q_target, self.q_opt, self.s_params, b)
                 self.updates += 1

@@ -179,7 +179,7 @@ def bench_sequential_train(config, steps: int, seed: int = 0, episode_length: fl
     from rsprior_jax.baseline import SequentialLearner
 
     learner = SequentialLearner(config, seed=seed)
-    warm = min(config.batch_size + 5, steps)  # fill a batch and compile the update
+    warm = config.batch_size + config.num_envs + 5  # fill a batch and compile the update
     for _ in range(warm):
         learner.step(eps=1.0)
     start = time.perf_counter()
@@ -341,10 +341,11 @@ def main(argv=None) -> dict:
                 res = bench_train(tcfg.replace(num_seeds=R), args.seed)
                 report["runs"].append({k: res[k] for k in ("compile_s", "wall_s", "chunk_s_total", "runs_per_s",
                                                            "runs_per_s_excluding_compile", "amortised_steps_per_s",
-                                                           "peak_bytes_in_use")} | {"num_runs": R})
+                                                           "peak_bytes_in_use", "mean_episode_length")} | {"num_runs": R})
         if "seq_train" in args.sections:
             print(f"sequential training baseline: {args.seq_train_steps} steps ...", file=sys.stderr, flush=True)
-            L = report.get("train", {}).get("mean_episode_length")
+            L = report.get("train", {}).get("mean_episode_length") or next(
+                (r["mean_episode_length"] for r in report.get("runs", [])), None)
             report["seq_train"] = bench_sequential_train(tcfg, args.seq_train_steps, args.seed, L)
             seq = report["seq_train"]["amortised_steps_per_s"]
             if "train" in report:

@@ -77,6 +77,8 @@ class TrainConfig:
                 bad(f, "it must be a positive integer")
         if not isinstance(self.random_episodes, int) or self.random_episodes < 0:
             bad("random_episodes", "it must be a non-negative integer")
+        if self.random_episodes < 1 and self.representation in ("priors", "autoencoder"):
+            bad("random_episodes", "the first State-Net update needs replay data, so it must be at least 1")
         if self.buffer_capacity < 2:
             bad("buffer_capacity", "it must be at least 2")
         if self.state_update_mode not in ("vmap", "map"):

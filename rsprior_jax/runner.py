@@ -184,6 +184,8 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
                disable=not progress, unit="ep", dynamic_ncols=True)
 
     def save(step):
+        if step in manager.all_steps():  # already saved (a timed save on the last chunk, or a resumed finished run)
+            return
         manager.save(step, args=ocp.args.StandardSave(runs), force=True)
         manager.wait_until_finished()
 

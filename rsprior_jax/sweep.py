@@ -21,6 +21,7 @@ Sweep folder::
     sweep.json        the arguments (a rerun must match them; then finished runs are skipped)
     runs/run_NNNNN.json   one file per finished run (written atomically when its chunk ends)
     inflight/         orbax checkpoint of the chunk in flight, written on SIGINT/SIGTERM
+    inflight.json     which runs (and chunk size) that checkpoint holds
     results.csv       one row per (grid point, seed)  (written by rsprior_jax.sweep_report)
     summary.md        grid points ranked by mean success (+- std over seeds), best weights named
     heatmap.png       mean success over two grid axes (other axes averaged)
@@ -264,7 +265,7 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
             if os.path.isfile(inflight_path) and manager.latest_step() is not None:
                 with open(inflight_path) as f:
                     info = json.load(f)
-                if info["members"] == members:
+                if info["members"] == members and info.get("chunk_size") == chunk_size:
                     steps, elapsed = manager.latest_step(), info["elapsed_s"]
                     abstract = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), runs)
                     runs = manager.restore(steps, args=ocp.args.StandardRestore(abstract))
@@ -280,7 +281,7 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                 manager.save(steps, args=ocp.args.StandardSave(runs), force=True)
                 manager.wait_until_finished()
                 if lead:
-                    _atomic_write(inflight_path, json.dumps({"members": members, "elapsed_s": wall}))
+                    _atomic_write(inflight_path, json.dumps({"members": members, "chunk_size": chunk_size, "elapsed_s": wall}))
                 log(f"stopped by signal {stop['signal']}; the chunk in flight is saved. Rerun the same command to continue.")
                 break
             episodes = _to_host(runs.episodes)
@@ -296,6 +297,8 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                     _atomic_write(run_file(r), json.dumps(res))
                 if os.path.isfile(inflight_path):
                     os.remove(inflight_path)
+            for step in manager.all_steps():  # the finished chunk's in-flight state is not needed any more
+                manager.delete(step)
             bar.update(len(members))
             if max_chunks is not None and n_chunk + 1 >= max_chunks and n_chunk + 1 < len(chunks):
                 log(f"stopped after {max_chunks} chunk(s); rerun the same command to continue.")
@@ -333,6 +336,8 @@ def main(argv=None):
     p.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    if args.distributed:  # before anything touches a JAX backend
+        jax.distributed.initialize()
     try:
         from rsprior_jax import envs
         from rsprior_jax import enable_compile_cache
@@ -343,8 +348,6 @@ def main(argv=None):
         heat = tuple(args.heatmap.split(",")) if args.heatmap else None
         if heat and (len(heat) != 2 or any(a not in grid for a in heat)):
             raise ValueError(f"--heatmap {args.heatmap!r} must name two grid axes, e.g. {','.join(list(grid)[:2])}.")
-        if args.distributed:
-            jax.distributed.initialize()
         envs.arena_path(args.env)
         overrides = _pairs(args.set, "--set option")
         env_over = dict(C.preset(args.preset).env_overrides)

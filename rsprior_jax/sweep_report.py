@@ -33,11 +33,13 @@ def write_report(sweep, out: str, heatmap_axes: tuple[str, str] | None = None) -
         agg = {k: (float(np.mean([m[k] for m in mine])), float(np.std([m[k] for m in mine])))
                for k in ("success_rate", "crash_ratio", "mean_return", "return_auc")}
         stats.append((p, point, agg, sum(m["diverged"] for m in mine)))
-    ranked = sorted(stats, key=lambda s: (-s[2]["success_rate"][0], s[2]["crash_ratio"][0], -s[2]["return_auc"][0]))
+    finite = lambda x, bad: x if x == x else bad  # a point without episodes (NaN) ranks last
+    ranked = sorted(stats, key=lambda s: (s[3] > 0, -finite(s[2]["success_rate"][0], -1.0),
+                                          finite(s[2]["crash_ratio"][0], 2.0), -finite(s[2]["return_auc"][0], -1e30)))
     fmt = lambda ms: f"{ms[0]:.3f} +- {ms[1]:.3f}"
     lines = [f"# Sweep on {sweep.config.env}: {len(points)} grid points x {sweep.seeds} seeds", "",
              f"Ranked by mean success rate over each run's last {WINDOW} training episodes (ties: lower crash ratio, "
-             "higher return AUC); +- is the std over seeds. Return AUC is the mean episode return over all of a "
+             "higher return AUC; points with a diverged run last); +- is the std over seeds. Return AUC is the mean episode return over all of a "
              "run's training episodes.", "",
              "| rank | " + " | ".join(names) + " | success | crash | return (last) | return AUC | diverged |",
              "| ---: | " + " | ".join("---:" for _ in names) + " | ---: | ---: | ---: | ---: | ---: |"]

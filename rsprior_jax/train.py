@@ -4,7 +4,7 @@ All runs (seeds, or sweep points) advance together: each run has its own environ
 replay, networks, optimisers, exploration and hyperparameters, stacked on a leading run
 axis. One lockstep step of every run is:
 
-    epsilon-greedy act -> env.step_batch (vmapped step) -> replay insert -> DDQN update(s)
+    epsilon-greedy act -> env.step_batch over all runs' envs -> replay insert -> DDQN update(s)
     -> (when the run has completed its next K episodes) a State-Net update of E steps
        on replay data with the prior loss (or, for ``representation="autoencoder"``,
        the reconstruction loss of State-Net + decoder).
@@ -175,14 +175,17 @@ def make_train(config: TrainConfig) -> Trainer:
             run = run.replace(q_params=new_params, q_target=new_target)
         return run.replace(q_opt=opt, q_updates=n_updates), jnp.where(active, loss, 0.0), active
 
-    def act_and_learn(run: RunState):
+    def act(run: RunState):
+        """Epsilon-greedy actions [N] of one run's envs, and the run's key for its learning."""
         key, k_act, k_q = jax.random.split(run.key, 3)
         es = run.env
         feats = features(run.s_params, es.obs, es.info["pose"], es.target)
         q = q_values(run.q_params, feats, es.target)
         eps = jnp.where(run.episodes >= config.random_episodes, run.hypers["eps"], 1.0)
-        action = ddqn.epsilon_greedy(k_act, q, eps)
-        new = env.step_batch(es, action)
+        return ddqn.epsilon_greedy(k_act, q, eps), key, k_q
+
+    def learn(run: RunState, new: EnvState, action, key, k_q):
+        es = run.env
         replay = buffer.insert(run.replay, dict(
             obs=es.obs, next_obs=new.next_obs, action=action, reward=new.reward, terminated=new.terminated,
             truncated=new.truncated, pose=es.info["pose"], next_pose=new.info["next_pose"], target=es.target))
@@ -273,8 +276,18 @@ def make_train(config: TrainConfig) -> Trainer:
 
         return jax.lax.cond(jnp.any(due), update, lambda r: r, runs)
 
+    def env_step(runs, actions):
+        """Every run's envs stepped as one flat batch [R * N]: ``step_batch`` gathers the restarts
+        of all runs together (under a vmap over runs its ``lax.cond`` would run both branches)."""
+        flat = lambda x: x.reshape(-1, *x.shape[2:])
+        states = jax.tree_util.tree_map(flat, runs.env)
+        new = env.step_batch(states, actions.reshape(-1))
+        return jax.tree_util.tree_map(lambda x: x.reshape(actions.shape[0], N, *x.shape[1:]), new)
+
     def step(runs, _):
-        runs, metrics = jax.vmap(act_and_learn)(runs)
+        actions, keys, k_q = jax.vmap(act)(runs)
+        new = env_step(runs, actions)
+        runs, metrics = jax.vmap(learn)(runs, new, actions, keys, k_q)
         if rep in ("priors", "autoencoder"):
             runs = maybe_state_update(runs)
         return runs, metrics
@@ -297,7 +310,7 @@ def make_train(config: TrainConfig) -> Trainer:
             es, finished, ret, reached, crashed, length = carry
             feats = features(run.s_params, es.obs, es.info["pose"], es.target)
             action = jnp.argmax(q_values(run.q_params, feats, es.target), -1)
-            new = env.step_batch(es, action)
+            new = jax.vmap(env.step)(es, action)
             live = ~finished
             ret = ret + live * new.reward
             length = length + live

@@ -56,3 +56,13 @@ def test_sigint_saves_a_checkpoint_and_resume_continues(tmp_path):
     assert f"resumed {out} at chunk {done}" in r.stdout
     rows = (out / "metrics.csv").read_text().strip().splitlines()
     assert len(rows) - 1 == done + 1
+
+
+def test_checkpoint_on_every_chunk_and_rerun_of_a_finished_run(tmp_path):
+    """A timed checkpoint on the last chunk, then the final save of the same step; and a resume of
+    a run whose budget is spent: neither may save a step twice."""
+    out = str(tmp_path / "run")
+    cfg = C.preset("tiny", episodes=4, num_seeds=1)
+    first = runner.train(cfg, C.hypers(), out, progress=False, checkpoint_every_s=0.0)
+    again = runner.train(None, None, out, resume=True, progress=False, checkpoint_every_s=0.0)
+    assert first["episodes"] == again["episodes"] == [4]

@@ -127,6 +127,7 @@ def test_sharded_sweep_and_interrupted_resume_agree(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     assert "4 of 8 runs done" in r.stdout
     again = _results(out)
+    assert not [d for d in os.listdir(out / "inflight") if d.isdigit()]  # the finished chunk's state is gone
     for key, row in rows.items():
         assert {c: again[key][c] for c in OUTCOME} == {c: row[c] for c in OUTCOME}, key
 
