@@ -6,7 +6,7 @@ Each experiment of ``config.EXPERIMENTS`` the chosen studies need (``config.STUD
 run folder under ``--runs-dir`` trained with all its seeds at once (``runner.train``); runs
 with the same config and hyperparameters (``state_dim_5`` and ``priors_reward``) are trained
 once. A finished run (``eval.json`` present) is skipped on a rerun and an interrupted one is
-resumed, so an interrupted reproduction loses at most the chunk in flight. The analysis
+resumed from its last checkpoint (written every 120 s and on SIGINT/SIGTERM). The analysis
 (``rsprior_jax.analysis.analyze_run``: PCA, correlations, t-SNE, GTC, KNN-MSE, lights-off
 robustness) runs on the runs whose representation the studies examine, the transfer study
 exports a run and checks the exported policy against the trainer's greedy actions, and
@@ -67,8 +67,8 @@ def _train_all(runs, runs_dir, seed, progress, log):
             log(f"[{i}/{len(runs)}] {name}: done before, skipped")
         else:
             resume = os.path.isfile(os.path.join(folder, "config.json"))
-            if resume and runner.load_config(folder)[:2] != (cfg, {k: float(v) for k, v in hyp.items()}):
-                raise ValueError(f"run folder {folder!r} holds another config than experiment {name!r}; "
+            if resume and runner.load_config(folder) != (cfg, {k: float(v) for k, v in hyp.items()}, seed):
+                raise ValueError(f"run folder {folder!r} holds another config or seed than experiment {name!r}; "
                                  "remove it or use another --runs-dir.")
             log(f"[{i}/{len(runs)}] {name}: {about} ({'resuming' if resume else f'{cfg.num_seeds} seeds'})")
             before = json.load(open(wall_file))["wall_s"] if os.path.isfile(wall_file) else 0.0
@@ -190,15 +190,16 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, w
     lines += ["## Configs", "", "Each experiment's static config and hyperparameters: `configs/NAME.json`.", ""]
     cfg_dir = os.path.join(out, "configs")
     os.makedirs(cfg_dir, exist_ok=True)
+    from rsprior_jax.runner import _atomic_write
+
     for name, (cfg, hyp, about) in runs.items():
-        with open(os.path.join(cfg_dir, f"{name}.json"), "w") as f:
-            json.dump({"about": about, "config": dataclasses.asdict(cfg), "hypers": {k: float(v) for k, v in hyp.items()}},
-                      f, indent=2, default=str)
-    with open(os.path.join(out, "REPORT.md"), "w") as f:
-        f.write("\n".join(lines) + "\n")
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump({"results": results, "analyses": analyses, "transfer": transfer, "alias": alias, "wall_s": wall_s,
-                   "device": _device(), "preset": args.preset}, f, indent=2, default=float)
+        _atomic_write(os.path.join(cfg_dir, f"{name}.json"), json.dumps(
+            {"about": about, "config": dataclasses.asdict(cfg), "hypers": {k: float(v) for k, v in hyp.items()}},
+            indent=2, default=str))
+    _atomic_write(os.path.join(out, "REPORT.md"), "\n".join(lines) + "\n")
+    _atomic_write(os.path.join(out, "summary.json"), json.dumps(
+        {"results": results, "analyses": analyses, "transfer": transfer, "alias": alias, "wall_s": wall_s,
+         "device": _device(), "preset": args.preset}, indent=2, default=float))
 
 
 def _corr_text(a, top=2):

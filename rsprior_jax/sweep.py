@@ -161,6 +161,14 @@ def _global(mesh, array):
     return jax.make_array_from_callback(array.shape, sharding, lambda idx: array[idx])
 
 
+def _all_hosts_any(flag: bool) -> bool:
+    """True if `flag` is set on any process (so every process takes the same branch)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+        return bool(np.asarray(multihost_utils.process_allgather(np.array(flag))).any())
+    return flag
+
+
 def _to_host(x):
     if jax.process_count() > 1:
         from jax.experimental import multihost_utils
@@ -224,6 +232,10 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                 shutil.rmtree(out)
         if chunk_size is None:
             chunk_size = auto_chunk_size(sweep.config, total, D)
+    if jax.process_count() > 1:  # one chunk size and one folder state for every process
+        from jax.experimental import multihost_utils
+        chunk_size = int(multihost_utils.broadcast_one_to_all(np.int32(chunk_size)))
+        multihost_utils.sync_global_devices("rsprior_jax sweep folder ready")
     if chunk_size < 1 or chunk_size % D:
         raise ValueError(f"chunk size {chunk_size} is invalid; it must be a positive multiple of the device count {D}.")
     try:
@@ -260,29 +272,36 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
             hyp = {k: np.array([sweep.run_hypers(r)[k] for r in padded], np.float32) for k in C.DEFAULT_HYPERS}
             log(f"chunk {n_chunk + 1}/{len(chunks)}: training runs {members[0]}..{members[-1]}")
             t0 = time.perf_counter()
-            runs = init(_global(mesh, keys), {k: _global(mesh, v) for k, v in hyp.items()})
-            steps, elapsed = 0, 0.0
+            args = (_global(mesh, keys), {k: _global(mesh, v) for k, v in hyp.items()})
+            steps, elapsed, runs = 0, 0.0, None
             if os.path.isfile(inflight_path) and manager.latest_step() is not None:
                 with open(inflight_path) as f:
                     info = json.load(f)
                 if info["members"] == members and info.get("chunk_size") == chunk_size:
                     steps, elapsed = manager.latest_step(), info["elapsed_s"]
-                    abstract = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), runs)
+                    sharding = NamedSharding(mesh, P("runs"))  # restore straight into place, no second copy
+                    abstract = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding),
+                                                      jax.eval_shape(init, *args))
                     runs = manager.restore(steps, args=ocp.args.StandardRestore(abstract))
                     log(f"continuing the interrupted chunk of runs {members[0]}..{members[-1]} at chunk step {steps}")
+            if runs is None:
+                runs = init(*args)
+            stopping = False
             while steps < chunk_limit and _to_host(runs.episodes).min() < sweep.config.episodes:
                 runs, _ = chunk_fn(runs)
                 steps += 1
-                if stop["signal"] is not None:
+                stopping = _all_hosts_any(stop["signal"] is not None)
+                if stopping:
                     break
             jax.block_until_ready(runs.episodes)
             wall = elapsed + time.perf_counter() - t0
-            if stop["signal"] is not None:
+            if stopping:
                 manager.save(steps, args=ocp.args.StandardSave(runs), force=True)
                 manager.wait_until_finished()
                 if lead:
                     _atomic_write(inflight_path, json.dumps({"members": members, "chunk_size": chunk_size, "elapsed_s": wall}))
-                log(f"stopped by signal {stop['signal']}; the chunk in flight is saved. Rerun the same command to continue.")
+                log(f"stopped by signal {stop['signal'] or 'on another host'}; the chunk in flight is saved. "
+                    "Rerun the same command to continue.")
                 break
             episodes = _to_host(runs.episodes)
             eplog = {f: _to_host(runs.episode_log[f]) for f in LOG_FIELDS}
@@ -292,7 +311,7 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
             if lead:
                 for i, (r, res) in enumerate(zip(members, run_results(eplog, episodes))):
                     res.update(point=r // sweep.seeds, seed=r % sweep.seeds, diverged=bool(not finite[i]),
-                               chunk=n_chunk, chunk_runs=len(members), chunk_wall_s=wall, wall_s_per_run=wall / len(members),
+                               chunk=members[0], chunk_runs=len(members), chunk_wall_s=wall, wall_s_per_run=wall / len(members),
                                hypers=sweep.run_hypers(r))
                     _atomic_write(run_file(r), json.dumps(res))
                 if os.path.isfile(inflight_path):
@@ -300,6 +319,10 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
             for step in manager.all_steps():  # the finished chunk's in-flight state is not needed any more
                 manager.delete(step)
             bar.update(len(members))
+            if _all_hosts_any(stop["signal"] is not None):  # a signal after the chunk's last step: results are saved
+                log(f"stopped by signal {stop['signal'] or 'on another host'} after a finished chunk. "
+                    "Rerun the same command to continue.")
+                break
             if max_chunks is not None and n_chunk + 1 >= max_chunks and n_chunk + 1 < len(chunks):
                 log(f"stopped after {max_chunks} chunk(s); rerun the same command to continue.")
                 break

@@ -10,6 +10,8 @@ import numpy as np
 
 from rsprior_jax.runner import _atomic_write, _csv_text
 
+# chunk: the first run of the chunk a run was trained in; chunk_wall_s: that chunk's wall time
+# (compile included); wall_s_per_run: chunk_wall_s over the chunk's real (unpadded) runs.
 RESULT_COLUMNS = ("point", "seed", "success_rate", "crash_ratio", "mean_return", "return_auc", "episodes",
                   "diverged", "chunk", "chunk_runs", "chunk_wall_s", "wall_s_per_run")
 WINDOW = 100  # final success / crash / return: over each run's last WINDOW training episodes
@@ -50,7 +52,7 @@ def write_report(sweep, out: str, heatmap_axes: tuple[str, str] | None = None) -
     best = ranked[0][1]
     lines += ["", "Best weights: " + ", ".join(f"{n}={best[n]:g}" for n in names) +
               f" (success {fmt(ranked[0][2]['success_rate'])}).",
-              "", f"Wall time: {sum(set(row['chunk_wall_s'] for row in rows)):.1f} s of chunk time on "
+              "", f"Wall time: {sum({row['chunk']: row['chunk_wall_s'] for row in rows}.values()):.1f} s of chunk time on "
               f"{jax.device_count()} x {jax.devices()[0].device_kind}."]
     _atomic_write(os.path.join(out, "summary.md"), "\n".join(lines) + "\n")
     _heatmap(sweep, stats, os.path.join(out, "heatmap.png"), heatmap_axes)
