@@ -171,7 +171,8 @@ def bench_train(config, seed: int = 0, warmup_chunks: int = WARMUP_RUNS) -> dict
             "steady_steps_per_s": _rates(steady, steps_per_chunk), "mean_episode_length": float(lengths[lengths > 0].mean()),
             "runs_per_s": R / wall, "runs_per_s_excluding_compile": R / sum(times),
             "peak_bytes_in_use": stats.get("peak_bytes_in_use"), "memory_analysis": _memory_analysis(compiled),
-            "state_updates": np.asarray(runs.state_updates).tolist()}
+            "state_updates": np.asarray(runs.state_updates).tolist(),
+            "finished": bool(int(np.asarray(runs.episodes).min()) >= config.episodes)}
 
 
 def bench_sequential_train(config, steps: int, seed: int = 0, episode_length: float | None = None) -> dict:
@@ -274,7 +275,8 @@ def _table(report) -> str:
                   f"compile {tr['compile_s']:.1f} s, wall {tr['wall_s']:.1f} s incl. compile, "
                   f"amortised {tr['amortised_steps_per_s']:,.0f} env-steps/s, steady median {tr['steady_steps_per_s']['median']:,.0f}, "
                   f"peak memory {tr['peak_bytes_in_use'] / 2**20 if tr['peak_bytes_in_use'] else float('nan'):,.0f} MiB"
-                  + (f", x{tr['speedup_vs_sequential']:,.2f} sequential" if tr.get("speedup_vs_sequential") else "")]
+                  + (f", x{tr['speedup_vs_sequential']:,.2f} sequential" if tr.get("speedup_vs_sequential") else "")
+                  + ("" if tr["finished"] else " (stopped at the chunk limit before the episode budget)")]
     if report.get("runs"):
         lines.append(f"{'runs':>6}{'compile s':>11}{'wall s':>9}{'runs/s':>10}{'env-steps/s':>14}{'x seq.':>9}")
         for r in report["runs"]:

@@ -43,7 +43,7 @@ def test_bench_quick_json(tmp_path):
     assert tr["preset_config"]["episodes"] == 4 and tr["chunks"] >= 1 and tr["compile_s"] > 0
     assert tr["wall_s"] > tr["chunk_s_total"] > 0 and tr["amortised_steps_per_s"] > 0
     assert tr["env_steps"] == tr["chunks"] * tr["preset_config"]["chunk_steps"] * tr["preset_config"]["num_envs"] * 2
-    assert tr["memory_analysis"] and tr["speedup_vs_sequential"] > 0
+    assert tr["memory_analysis"] and tr["speedup_vs_sequential"] > 0 and tr["finished"]
     (runs,) = report["runs"]
     assert runs["num_runs"] == 2 and runs["runs_per_s"] > 0 and runs["speedup_vs_sequential_runs"] > 0
     sq = report["seq_train"]
