@@ -61,6 +61,8 @@ class TrainConfig:
     """Gradient steps of each State-Net update."""
     state_batch_size: int = 256
     """Prior-loss minibatch B (B x B pairs); for autoencoder, the reconstruction minibatch."""
+    cache_features: bool = True
+    """Keep the frozen State-Net's states in the replay (refreshed at each State-Net update), so DDQN updates do not rerun it."""
     state_update_mode: str = "vmap"
     """'vmap': a due State-Net update is computed for all runs at once (kept by the due ones); 'map': per run, in turn."""
     eval_episodes: int = 32

@@ -86,6 +86,9 @@ def make_train(config: TrainConfig) -> Trainer:
     multi = env.num_targets > 1
     N, R = config.num_envs, config.num_seeds
     rep = config.representation
+    # A frozen State-Net's states are kept in the replay (refreshed after each State-Net update),
+    # so DDQN updates read them instead of running the State-Net on every minibatch.
+    cached = config.cache_features and rep in ("priors", "autoencoder")
     state_net = StateNet(config.state_dim, config.modality, config.hidden, LIDAR_MAX_RANGE)
     q_net = QNet(env.num_actions, tuple(config.q_hidden))
     obs_spec = env.observation_spec()
@@ -105,8 +108,28 @@ def make_train(config: TrainConfig) -> Trainer:
     def transition_example():
         obs = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), obs_spec)
         f32, b = jnp.zeros((), jnp.float32), jnp.zeros((), bool)
-        return dict(obs=obs, next_obs=obs, action=jnp.zeros((), jnp.int32), reward=f32, terminated=b,
-                    truncated=b, pose=jnp.zeros(3), next_pose=jnp.zeros(3), target=jnp.zeros(2))
+        out = dict(obs=obs, next_obs=obs, action=jnp.zeros((), jnp.int32), reward=f32, terminated=b,
+                   truncated=b, pose=jnp.zeros(3), next_pose=jnp.zeros(3), target=jnp.zeros(2))
+        if cached:
+            out.update(feat=jnp.zeros(config.state_dim), next_feat=jnp.zeros(config.state_dim))
+        return out
+
+    def refresh_features(s_params, replay):
+        """The replay's cached states {feat, next_feat} [N, capacity, n] under `s_params`."""
+        data = replay.data
+        flat = lambda x: x.reshape(-1, *x.shape[2:])
+
+        def one(item):
+            obs, target = item
+            return features(s_params, jax.tree_util.tree_map(lambda x: x[None], obs), None, target[None])[0]
+
+        target = flat(data["target"])
+        out = {}
+        for name, key in (("feat", "obs"), ("next_feat", "next_obs")):
+            obs = jax.tree_util.tree_map(flat, data[key])
+            f = jax.lax.map(one, (obs, target), batch_size=config.state_batch_size)
+            out[name] = f.reshape(*data["target"].shape[:2], config.state_dim)
+        return out
 
     def init_one(key, hypers):
         k_env, k_s, k_q, k_run = jax.random.split(key, 4)
@@ -141,10 +164,16 @@ def make_train(config: TrainConfig) -> Trainer:
         s_p = batch["s_params"] if s_p is None else s_p
         s_t = batch["s_params"] if s_t is None else s_t
         tgt = batch["target"]
-        feats = features(s_p, batch["obs"], batch["pose"], tgt)
+        if cached:
+            feats = batch["feat"]
+            next_online_f = next_target_f = batch["next_feat"]
+        else:
+            feats = features(s_p, batch["obs"], batch["pose"], tgt)
+            next_online_f = features(s_p, batch["next_obs"], batch["next_pose"], tgt)
+            next_target_f = features(s_t, batch["next_obs"], batch["next_pose"], tgt)
         q = q_values(q_p, feats, tgt)
-        next_online = q_values(q_p, features(s_p, batch["next_obs"], batch["next_pose"], tgt), tgt)
-        next_target = q_values(q_t, features(s_t, batch["next_obs"], batch["next_pose"], tgt), tgt)
+        next_online = q_values(q_p, next_online_f, tgt)
+        next_target = q_values(q_t, next_target_f, tgt)
         target = ddqn.double_q_target(jax.lax.stop_gradient(next_online), next_target,
                                       batch["reward"], batch["terminated"], h["gamma"])
         loss, _ = ddqn.td_loss(q, batch["action"], target, h["huber_delta"])
@@ -176,19 +205,21 @@ def make_train(config: TrainConfig) -> Trainer:
         return run.replace(q_opt=opt, q_updates=n_updates), jnp.where(active, loss, 0.0), active
 
     def act(run: RunState):
-        """Epsilon-greedy actions [N] of one run's envs, and the run's key for its learning."""
+        """Epsilon-greedy actions [N] of one run's envs, their Q-Net inputs, and the run's keys for its learning."""
         key, k_act, k_q = jax.random.split(run.key, 3)
         es = run.env
         feats = features(run.s_params, es.obs, es.info["pose"], es.target)
         q = q_values(run.q_params, feats, es.target)
         eps = jnp.where(run.episodes >= config.random_episodes, run.hypers["eps"], 1.0)
-        return ddqn.epsilon_greedy(k_act, q, eps), key, k_q
+        return ddqn.epsilon_greedy(k_act, q, eps), feats, key, k_q
 
-    def learn(run: RunState, new: EnvState, action, key, k_q):
+    def learn(run: RunState, new: EnvState, action, feats, key, k_q):
         es = run.env
-        replay = buffer.insert(run.replay, dict(
-            obs=es.obs, next_obs=new.next_obs, action=action, reward=new.reward, terminated=new.terminated,
-            truncated=new.truncated, pose=es.info["pose"], next_pose=new.info["next_pose"], target=es.target))
+        transition = dict(obs=es.obs, next_obs=new.next_obs, action=action, reward=new.reward, terminated=new.terminated,
+                          truncated=new.truncated, pose=es.info["pose"], next_pose=new.info["next_pose"], target=es.target)
+        if cached:
+            transition.update(feat=feats, next_feat=features(run.s_params, new.next_obs, new.info["next_pose"], es.target))
+        replay = buffer.insert(run.replay, transition)
 
         done = new.terminated | new.truncated
         idx = run.episodes + jnp.cumsum(done) - 1
@@ -251,27 +282,32 @@ def make_train(config: TrainConfig) -> Trainer:
     def maybe_state_update(runs: RunState):
         due = (runs.episodes >= runs.next_state_update) & (runs.next_state_update < config.episodes)
 
+        def updated(s_params, s_opt, replay, key, hypers):
+            k_use, k_next = jax.random.split(key)
+            s_params, s_opt, terms = state_update_one(s_params, s_opt, replay, k_use, hypers)
+            feats = refresh_features(s_params, replay) if cached else {}
+            return s_params, s_opt, terms, k_next, feats
+
         def per_run(args):
             s_params, s_opt, replay, key, hypers, prior_terms, is_due = args
-            k_use, k_next = jax.random.split(key)
-            return jax.lax.cond(
-                is_due,
-                lambda: (*state_update_one(s_params, s_opt, replay, k_use, hypers), k_next),
-                lambda: (s_params, s_opt, prior_terms, key))
+            kept = {k: replay.data[k] for k in ("feat", "next_feat")} if cached else {}
+            return jax.lax.cond(is_due, lambda: updated(s_params, s_opt, replay, key, hypers),
+                                lambda: (s_params, s_opt, prior_terms, key, kept))
 
         def update(runs):
             args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms, due)
             if config.state_update_mode == "map":
-                s_params, s_opt, terms, keys = jax.lax.map(per_run, args)
+                s_params, s_opt, terms, keys, feats = jax.lax.map(per_run, args)
             else:  # every run computes the update, the due ones keep it: one wide program instead of R narrow ones
                 def every_run(s_params, s_opt, replay, key, hypers, prior_terms, is_due):
-                    k_use, k_next = jax.random.split(key)
-                    new = (*state_update_one(s_params, s_opt, replay, k_use, hypers), k_next)
-                    old = (s_params, s_opt, prior_terms, key)
+                    new = updated(s_params, s_opt, replay, key, hypers)
+                    kept = {k: replay.data[k] for k in ("feat", "next_feat")} if cached else {}
+                    old = (s_params, s_opt, prior_terms, key, kept)
                     return jax.tree_util.tree_map(lambda a, b: jnp.where(is_due, a, b), new, old)
-                s_params, s_opt, terms, keys = jax.vmap(every_run)(*args)
+                s_params, s_opt, terms, keys, feats = jax.vmap(every_run)(*args)
+            replay = runs.replay.replace(data={**runs.replay.data, **feats}) if cached else runs.replay
             return runs.replace(
-                s_params=s_params, s_target=s_params, s_opt=s_opt, prior_terms=terms, key=keys,
+                s_params=s_params, s_target=s_params, s_opt=s_opt, prior_terms=terms, key=keys, replay=replay,
                 state_updates=runs.state_updates + due, next_state_update=runs.next_state_update + due * config.state_update_every)
 
         return jax.lax.cond(jnp.any(due), update, lambda r: r, runs)
@@ -285,9 +321,9 @@ def make_train(config: TrainConfig) -> Trainer:
         return jax.tree_util.tree_map(lambda x: x.reshape(actions.shape[0], N, *x.shape[1:]), new)
 
     def step(runs, _):
-        actions, keys, k_q = jax.vmap(act)(runs)
+        actions, feats, keys, k_q = jax.vmap(act)(runs)
         new = env_step(runs, actions)
-        runs, metrics = jax.vmap(learn)(runs, new, actions, keys, k_q)
+        runs, metrics = jax.vmap(learn)(runs, new, actions, feats, keys, k_q)
         if rep in ("priors", "autoencoder"):
             runs = maybe_state_update(runs)
         return runs, metrics

@@ -177,3 +177,28 @@ def test_state_update_modes_agree():
     assert (out["vmap"][0] == out["map"][0]).all()
     for k, v in out["vmap"][1].items():
         np.testing.assert_allclose(v, out["map"][1][k], rtol=5e-3, atol=1e-5, err_msg=k)  # float32 batched vs single
+
+
+def test_cached_states_match_the_state_net_and_change_nothing():
+    """With cache_features the replay's states equal a fresh State-Net pass (after updates), and the
+    run follows exactly the trajectory of the uncached program."""
+    import numpy as np
+
+    returns = {}
+    for cache in (False, True):
+        cfg = C.preset("tiny", episodes=12, random_episodes=4, state_update_every=4, cache_features=cache)
+        tr = make_train(cfg)
+        h = {k: jnp.broadcast_to(v, (2,)) for k, v in C.hypers().items()}
+        runs = tr.init(jax.random.split(jax.random.PRNGKey(0), 2), h)
+        while int(np.asarray(runs.episodes).min()) < 12:
+            runs, _ = tr.chunk(runs)
+        returns[cache] = np.asarray(runs.episode_log["return"])
+    assert int(np.asarray(runs.state_updates).min()) >= 2
+    d, n = runs.replay.data, int(runs.replay.count[0])
+    for r in range(2):
+        p = jax.tree_util.tree_map(lambda x: x[r], runs.s_params)
+        for env in (0, 3):
+            for feat, obs in (("feat", "obs"), ("next_feat", "next_obs")):
+                fresh = tr.state_net.apply(p, d[obs]["camera"][r, env, :n], d[obs]["lidar"][r, env, :n])
+                np.testing.assert_allclose(d[feat][r, env, :n], fresh, atol=1e-5)
+    np.testing.assert_allclose(returns[True], returns[False], rtol=1e-5, atol=1e-4)
