@@ -7,12 +7,14 @@ axis. One lockstep step of every run is:
     epsilon-greedy act -> env.step_batch over all runs' envs -> replay insert -> DDQN update(s)
     -> (when the run has completed its next K episodes) a State-Net update of E steps
        on replay data with the prior loss (or, for ``representation="autoencoder"``,
-       the reconstruction loss of State-Net + decoder).
+       the reconstruction loss of State-Net + decoder), after which the replay's cached
+       states are recomputed (``cache_features``: DDQN updates read the frozen State-Net's
+       states from the replay instead of rerunning it on every minibatch).
 
 The State-Net update sits behind a scalar ``lax.cond`` (any run due?), so it costs nothing
 on the steps where no run is due. When some run is due, ``state_update_mode="vmap"`` (the
 default) computes the update for every run at once and keeps it for the due ones (one wide
-program: on a GPU as fast as one run's update); ``"map"`` runs a per-run ``lax.cond`` inside
+program, meant for a GPU, where it should cost about one run's update); ``"map"`` runs a per-run ``lax.cond`` inside
 a ``lax.map`` over runs, so only the due runs pay, one after another (less work on a CPU).
 """
 
