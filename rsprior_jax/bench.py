@@ -162,7 +162,7 @@ def bench_train(config, seed: int = 0, warmup_chunks: int = WARMUP_RUNS) -> dict
     lengths = np.asarray(runs.episode_log["length"])
     steady = times[warmup_chunks:] or times
     stats = jax.devices()[0].memory_stats() or {}
-    return {"preset_config": {k: getattr(config, k) for k in ("env", "env_overrides", "representation", "num_seeds", "num_envs", "episodes",
+    return {"preset_config": {k: getattr(config, k) for k in ("env", "env_overrides", "representation", "cache_features", "state_update_mode", "num_seeds", "num_envs", "episodes",
                                                               "chunk_steps", "updates_per_step", "batch_size",
                                                               "state_update_every", "state_update_steps")},
             "compile_s": compile_s, "wall_s": wall, "chunks": len(times), "chunk_s_total": sum(times),
@@ -225,6 +225,8 @@ def parse_args(argv=None):
     p.add_argument("--runs", type=_ints, default=None,
                    help=f"numbers of vmapped runs of the runs section (default {','.join(map(str, FULL['runs']))}; quick {','.join(map(str, QUICK['runs']))})")
     p.add_argument("--seq-train-steps", type=int, default=None, help="steps of the sequential training baseline")
+    p.add_argument("--set", nargs="*", metavar="NAME=VALUE", default=None,
+                   help="static training config fields for the train/runs sections, e.g. cache_features=false state_update_mode=map")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="CPU-sized run: small batches, short chunks, few repeats")
     p.add_argument("--json", metavar="PATH", help="write all results as JSON to PATH")
@@ -332,6 +334,8 @@ def main(argv=None) -> dict:
         env_over = dict(C.preset(args.preset).env_overrides)
         env_over.update(overrides)
         extra = {"episodes": args.episodes} if args.episodes else {}
+        from rsprior_jax.__main__ import _pairs
+        extra.update(_pairs(args.set, "--set option"))
         tcfg = C.preset(args.preset, env=args.env, env_overrides=tuple(sorted(env_over.items())), **extra)
         if "train" in args.sections:
             print(f"training, preset {args.preset}: {tcfg.num_seeds} runs x {tcfg.episodes} episodes ...", file=sys.stderr, flush=True)
