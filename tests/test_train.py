@@ -161,18 +161,25 @@ def test_experiment_overrides_and_errors():
         C.experiment("true_pose", reward="smell")
 
 
+def _two_tiny_runs(done, seed, **overrides):
+    """Two tiny runs (State-Net updates from episode 4, every 4) trained chunk by chunk until done(runs)."""
+    tr = make_train(C.preset("tiny", random_episodes=4, state_update_every=4, **overrides))
+    h = {k: jnp.broadcast_to(v, (2,)) for k, v in C.hypers().items()}
+    runs = tr.init(jax.random.split(jax.random.PRNGKey(seed), 2), h)
+    m = None
+    while not done(runs):
+        runs, m = tr.chunk(runs)
+    return tr, runs, m
+
+
 def test_state_update_modes_agree():
     """'vmap' (every run computes, due runs keep) and 'map' (due runs in turn) give the same update."""
     import numpy as np
 
     out = {}
     for mode in ("vmap", "map"):
-        cfg = C.preset("tiny", episodes=8, random_episodes=4, state_update_every=4, state_update_mode=mode)
-        tr = make_train(cfg)
-        h = {k: jnp.broadcast_to(v, (2,)) for k, v in C.hypers().items()}
-        runs = tr.init(jax.random.split(jax.random.PRNGKey(3), 2), h)
-        while int(np.asarray(runs.state_updates).min()) < 1:
-            runs, m = tr.chunk(runs)
+        _, runs, m = _two_tiny_runs(lambda r: int(np.asarray(r.state_updates).min()) >= 1, seed=3, episodes=8,
+                                    state_update_mode=mode)
         out[mode] = (np.asarray(runs.state_updates), {k: np.asarray(v) for k, v in m["prior_terms"].items()})
     assert (out["vmap"][0] == out["map"][0]).all()
     for k, v in out["vmap"][1].items():
@@ -186,12 +193,8 @@ def test_cached_states_match_the_state_net_and_change_nothing():
 
     returns = {}
     for cache in (False, True):
-        cfg = C.preset("tiny", episodes=12, random_episodes=4, state_update_every=4, cache_features=cache)
-        tr = make_train(cfg)
-        h = {k: jnp.broadcast_to(v, (2,)) for k, v in C.hypers().items()}
-        runs = tr.init(jax.random.split(jax.random.PRNGKey(0), 2), h)
-        while int(np.asarray(runs.episodes).min()) < 12:
-            runs, _ = tr.chunk(runs)
+        tr, runs, _ = _two_tiny_runs(lambda r: int(np.asarray(r.episodes).min()) >= 12, seed=0, episodes=12,
+                                     cache_features=cache)
         returns[cache] = np.asarray(runs.episode_log["return"])
     assert int(np.asarray(runs.state_updates).min()) >= 2
     d, n = runs.replay.data, int(runs.replay.count[0])
