@@ -140,6 +140,7 @@ def bench_train(config, seed: int = 0, warmup_chunks: int = WARMUP_RUNS) -> dict
     import jax.numpy as jnp
 
     from rsprior_jax import config as C
+    from rsprior_jax.runner import chunk_limit
     from rsprior_jax.train import make_train
 
     start = time.perf_counter()
@@ -152,7 +153,7 @@ def bench_train(config, seed: int = 0, warmup_chunks: int = WARMUP_RUNS) -> dict
     compile_s = time.perf_counter() - t0
     steps_per_chunk = config.chunk_steps * config.num_envs * R
     times, episodes = [], []
-    limit = 10 * config.episodes // config.num_envs * trainer.env.config.max_steps // config.chunk_steps + 10
+    limit = chunk_limit(config, trainer.env.config.max_steps)
     while int(np.asarray(runs.episodes).min()) < config.episodes and len(times) < limit:
         t0 = time.perf_counter()
         runs, m = compiled(runs)

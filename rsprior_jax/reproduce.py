@@ -82,16 +82,7 @@ def _train_all(runs, runs_dir, seed, progress, log):
             results[name] = json.load(f)
         with open(wall_file) as f:
             results[name]["wall_s"] = json.load(f)["wall_s"]
-        results[name]["return_auc"] = _return_auc(os.path.join(folder, "episodes.csv"))
     return results
-
-
-def _return_auc(episodes_csv):
-    """Mean episode return over all training episodes, per seed (the cumulative reward per episode)."""
-    from rsprior_jax.plots import read_csv
-
-    data = read_csv(episodes_csv)
-    return [float(data["return"][data["seed"] == s].mean()) for s in np.unique(data["seed"])]
 
 
 def _transfer(folder, out, log, n=32):

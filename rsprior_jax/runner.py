@@ -133,6 +133,11 @@ def _episodes_table(runs):
     return rows
 
 
+def chunk_limit(config: C.TrainConfig, max_steps: int) -> int:
+    """Chunks that always suffice for the episode budget: episodes end by the step limit at the latest."""
+    return math.ceil(config.episodes / config.num_envs * max_steps / config.chunk_steps) + 1
+
+
 def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int = 0, resume: bool = False,
           overwrite: bool = False, progress: bool = True, checkpoint_every_s: float = 120.0, max_chunks: int | None = None,
           log=print, keep_checkpoints: int = 2) -> dict:
@@ -169,8 +174,7 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
         log(f"resumed {out} at chunk {chunk} ({int(np.asarray(runs.episodes).min())} episodes)")
 
     steps_per_chunk = config.chunk_steps * config.num_envs * R
-    # Episodes end by the step limit at the latest, so this many chunks always suffice.
-    chunk_limit = math.ceil(config.episodes / config.num_envs * trainer.env.config.max_steps / config.chunk_steps) + 1
+    limit = chunk_limit(config, trainer.env.config.max_steps)
     stop = {"signal": None}
     handlers = {}
 
@@ -192,7 +196,7 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
     stopped = None
     last_save = time.perf_counter()
     try:
-        while int(np.asarray(runs.episodes).min()) < config.episodes and chunk < chunk_limit:
+        while int(np.asarray(runs.episodes).min()) < config.episodes and chunk < limit:
             t0 = time.perf_counter()
             runs, m = trainer.chunk(runs)
             jax.block_until_ready(m)
@@ -248,18 +252,29 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
 
 def summarize(runs, config, window=100):
     """Success rate, crash ratio and return over each seed's last `window` episodes."""
-    log = {f: np.asarray(runs.episode_log[f]) for f in LOG_FIELDS}
-    n = np.asarray(runs.episodes)
-    out = {"episodes": n.tolist(), "last_success": [], "last_crash": [], "last_return": []}
+    return summarize_log({f: np.asarray(runs.episode_log[f]) for f in LOG_FIELDS}, np.asarray(runs.episodes), window)
+
+
+def summarize_log(log, n, window=100):
+    """The same from host arrays: episode log {field: [R, budget]} and completed episodes [R].
+
+    Per run: ``last_success``, ``last_crash``, ``last_return`` over the last `window` episodes
+    and ``return_auc``, the mean return over all of them (the area under the return curve per
+    episode); NaN for a run without episodes. Plus each one's ``_mean`` and ``_std`` over runs.
+    """
+    n = np.asarray(n)
+    out = {"episodes": n.tolist(), "last_success": [], "last_crash": [], "last_return": [], "return_auc": []}
     for s in range(len(n)):
-        lo = max(0, int(n[s]) - window)
-        sl = slice(lo, int(n[s]))
-        out["last_success"].append(float(log["reached"][s, sl].mean()) if n[s] else float("nan"))
-        out["last_crash"].append(float(log["crashed"][s, sl].mean()) if n[s] else float("nan"))
-        out["last_return"].append(float(log["return"][s, sl].mean()) if n[s] else float("nan"))
-    for k in ("last_success", "last_crash", "last_return"):
-        out[k + "_mean"] = float(np.mean(out[k]))
-        out[k + "_std"] = float(np.std(out[k]))
+        k = int(n[s])
+        last = slice(max(0, k - window), k)
+        mean = lambda x: float(x.mean()) if k else float("nan")
+        out["last_success"].append(mean(log["reached"][s, last]))
+        out["last_crash"].append(mean(log["crashed"][s, last]))
+        out["last_return"].append(mean(log["return"][s, last]))
+        out["return_auc"].append(mean(log["return"][s, :k]))
+    for key in ("last_success", "last_crash", "last_return", "return_auc"):
+        out[key + "_mean"] = float(np.mean(out[key]))
+        out[key + "_std"] = float(np.std(out[key]))
     return out
 
 

@@ -45,7 +45,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from rsprior_jax import config as C
-from rsprior_jax.runner import TrainingError, _atomic_write
+from rsprior_jax.runner import TrainingError, _atomic_write, chunk_limit, summarize_log
 from rsprior_jax.sweep_report import WINDOW, write_report
 from rsprior_jax.train import LOG_FIELDS, make_train
 
@@ -185,19 +185,11 @@ def _compiled(trainer, mesh):
 
 
 def run_results(log, episodes, window=WINDOW):
-    """Per-run outcome from the episode log {field: [R, budget]} and completed counts [R]."""
-    out = []
-    for r in range(len(episodes)):
-        n = int(episodes[r])
-        ret, reached, crashed = log["return"][r, :n], log["reached"][r, :n], log["crashed"][r, :n]
-        lo = max(0, n - window)
-        out.append({"success_rate": float(reached[lo:].mean()) if n else float("nan"),
-                    "crash_ratio": float(crashed[lo:].mean()) if n else float("nan"),
-                    "mean_return": float(ret[lo:].mean()) if n else float("nan"),
-                    # Area under the per-episode return curve, per episode (the mean return over training).
-                    "return_auc": float(ret.mean()) if n else float("nan"),
-                    "episodes": n})
-    return out
+    """Per-run outcome (results.csv columns) from the episode log {field: [R, budget]} and counts [R]."""
+    summary = summarize_log(log, episodes, window)
+    return [{"success_rate": summary["last_success"][r], "crash_ratio": summary["last_crash"][r],
+             "mean_return": summary["last_return"][r], "return_auc": summary["return_auc"][r],
+             "episodes": int(episodes[r])} for r in range(len(episodes))]
 
 
 def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: bool = False, progress: bool = True,
@@ -254,8 +246,7 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
         log(f"resuming {out}: {total - len(todo)} of {total} runs done, {len(chunks)} chunk(s) to go")
     trainer = make_train(sweep.config.replace(num_seeds=chunk_size // D))
     init, chunk_fn = _compiled(trainer, mesh)
-    chunk_limit = math.ceil(sweep.config.episodes / sweep.config.num_envs * trainer.env.config.max_steps
-                            / sweep.config.chunk_steps) + 1
+    limit = chunk_limit(sweep.config, trainer.env.config.max_steps)
     manager = ocp.CheckpointManager(os.path.abspath(os.path.join(out, "inflight")),
                                     options=ocp.CheckpointManagerOptions(max_to_keep=1, create=True))
     inflight_path = os.path.join(out, "inflight.json")
@@ -287,7 +278,7 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
             if runs is None:
                 runs = init(*args)
             stopping = False
-            while steps < chunk_limit and _to_host(runs.episodes).min() < sweep.config.episodes:
+            while steps < limit and _to_host(runs.episodes).min() < sweep.config.episodes:
                 runs, _ = chunk_fn(runs)
                 steps += 1
                 stopping = _all_hosts_any(stop["signal"] is not None)

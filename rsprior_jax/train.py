@@ -290,11 +290,13 @@ def make_train(config: TrainConfig) -> Trainer:
             feats = refresh_features(s_params, replay) if cached else {}
             return s_params, s_opt, terms, k_next, feats
 
+        def unchanged(s_params, s_opt, replay, key, prior_terms):
+            return s_params, s_opt, prior_terms, key, ({k: replay.data[k] for k in ("feat", "next_feat")} if cached else {})
+
         def per_run(args):
             s_params, s_opt, replay, key, hypers, prior_terms, is_due = args
-            kept = {k: replay.data[k] for k in ("feat", "next_feat")} if cached else {}
             return jax.lax.cond(is_due, lambda: updated(s_params, s_opt, replay, key, hypers),
-                                lambda: (s_params, s_opt, prior_terms, key, kept))
+                                lambda: unchanged(s_params, s_opt, replay, key, prior_terms))
 
         def update(runs):
             args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms, due)
@@ -303,8 +305,7 @@ def make_train(config: TrainConfig) -> Trainer:
             else:  # every run computes the update, the due ones keep it: one wide program instead of R narrow ones
                 def every_run(s_params, s_opt, replay, key, hypers, prior_terms, is_due):
                     new = updated(s_params, s_opt, replay, key, hypers)
-                    kept = {k: replay.data[k] for k in ("feat", "next_feat")} if cached else {}
-                    old = (s_params, s_opt, prior_terms, key, kept)
+                    old = unchanged(s_params, s_opt, replay, key, prior_terms)
                     return jax.tree_util.tree_map(lambda a, b: jnp.where(is_due, a, b), new, old)
                 s_params, s_opt, terms, keys, feats = jax.vmap(every_run)(*args)
             replay = runs.replay.replace(data={**runs.replay.data, **feats}) if cached else runs.replay

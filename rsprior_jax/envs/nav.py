@@ -230,8 +230,8 @@ class NavEnv:
 
         def few(_):
             (idx,) = jnp.nonzero(done, size=m, fill_value=n)  # n: out of range, dropped on scatter
-            sub = observe(restarted.qpos[jnp.minimum(idx, n - 1)], restarted.lights_off[jnp.minimum(idx, n - 1)],
-                          k_obs[jnp.minimum(idx, n - 1)])
+            safe = jnp.minimum(idx, n - 1)  # padding gathers a real env; its result is dropped
+            sub = observe(restarted.qpos[safe], restarted.lights_off[safe], k_obs[safe])
             return jax.tree_util.tree_map(lambda full, part: full.at[idx].set(part, mode="drop"), stepped.obs, sub)
 
         def every(_):
