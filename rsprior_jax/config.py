@@ -63,8 +63,8 @@ class TrainConfig:
     """Prior-loss minibatch B (B x B pairs); for autoencoder, the reconstruction minibatch."""
     cache_features: bool = True
     """Keep the frozen State-Net's states in the replay (refreshed at each State-Net update), so DDQN updates do not rerun it."""
-    state_update_mode: str = "vmap"
-    """'vmap': a due State-Net update is computed for all runs at once (kept by the due ones); 'map': per run, in turn."""
+    state_update_mode: str = "map"
+    """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due ones). 'map' is faster on both the CPU and the H100 (BENCHMARKS.md)."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
 
@@ -137,7 +137,6 @@ PRESETS = {
     "tiny": TrainConfig(num_seeds=2, num_envs=4, episodes=24, buffer_capacity=400, chunk_steps=25,
                         batch_size=32, updates_per_step=1, target_period=50, random_episodes=8,
                         state_update_every=8, state_update_steps=10, state_batch_size=32, eval_episodes=4,
-                        state_update_mode="map",  # on a CPU, computing every run's update costs R times the work
                         env_overrides=(("n_beams", 40), ("max_steps", 60))),
 }
 
