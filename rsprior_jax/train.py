@@ -12,10 +12,11 @@ axis. One lockstep step of every run is:
        states from the replay instead of rerunning it on every minibatch).
 
 The State-Net update sits behind a scalar ``lax.cond`` (any run due?), so it costs nothing
-on the steps where no run is due. When some run is due, ``state_update_mode="vmap"`` (the
-default) computes the update for every run at once and keeps it for the due ones (one wide
-program, meant for a GPU, where it should cost about one run's update); ``"map"`` runs a per-run ``lax.cond`` inside
-a ``lax.map`` over runs, so only the due runs pay, one after another (less work on a CPU).
+on the steps where no run is due. When some run is due, ``state_update_mode="map"`` (the
+default) runs a per-run ``lax.cond`` inside a ``lax.map`` over runs, so only the due runs
+pay, one after another; ``"vmap"`` computes the update for every run at once and keeps it
+for the due ones (one wide program; measured 7x slower on an H100, since runs fall due at
+different steps and the vmapped per-run convolutions are slow).
 """
 
 from __future__ import annotations
