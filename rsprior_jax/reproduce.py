@@ -131,7 +131,9 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, w
              f"device {_device()}; total wall time {wall_s:.0f} s (training, analysis and report). "
              f"Success and crash are over each seed's last 100 training episodes (epsilon-greedy); "
              f"'greedy' is the final evaluation; return AUC is the mean episode return over all training episodes; "
-             f"+- is the std over seeds.", ""]
+             f"+- is the std over seeds.", "",
+             f"Studies: {', '.join(studies)} ({len(studies)} of {len(C.STUDIES)}; the others: "
+             f"{', '.join(s for s in C.STUDIES if s not in studies) or 'none'}).", ""]
     for study in studies:
         names = C.STUDIES[study]
         lines += [f"## {study}", "", "| experiment | about | success | crash | return AUC | greedy success | greedy crash | wall s |",
@@ -169,11 +171,16 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, w
             for name in names:
                 rob = analyses.get(alias[name], {}).get("robustness")
                 if rob:
-                    lines += ["Lights off mid-episode (greedy rollouts, mean +- std over seeds): "
-                              f"dark from {rob.get('dark_start_s', 0):.1f} s for {rob.get('dark_seconds', 0):.1f} s; " + "; ".join(
-                                  f"{k.removesuffix('_mean').replace('_', ' ')} {v:.3f} +- {rob.get(k[:-5] + '_std', 0):.3f}"
-                                  for k, v in rob.items() if k.endswith("_mean")), "",
-                        f"![trajectories](analysis/{alias[name]}/robustness.png)", ""]
+                    counts = ("tested", "running_when_lights_on")  # episodes per seed, not shares
+                    defs = rob.get("definitions", {})
+                    lines += [f"Lights off mid-episode ({name}, greedy rollouts): dark from {rob.get('dark_start_s', 0):.1f} s "
+                              f"for {rob.get('dark_seconds', 0):.1f} s; mean +- std over seeds.", "",
+                              "| quantity | value | meaning |", "| --- | ---: | --- |"]
+                    for k, v in rob.items():
+                        if k.endswith("_mean"):
+                            q, d = k.removesuffix("_mean"), (1 if k.removesuffix("_mean") in counts else 3)
+                            lines.append(f"| {q.replace('_', ' ')} | {v:.{d}f} +- {rob.get(q + '_std', 0):.{d}f} | {defs.get(q, '')} |")
+                    lines += ["", f"![trajectories](analysis/{alias[name]}/robustness.png)", ""]
         if study == "transfer" and transfer:
             lines += [f"Exported `{transfer['file']}` ({transfer['bytes']} bytes) from {transfer['env']}: "
                       f"`policy.load(...).act(image, scan)` agrees with the trainer's greedy action on "
