@@ -26,6 +26,12 @@ memory. ``--sections runs`` trains the same budget with several numbers of vmapp
 jitted per call) runs ``--seq-train-steps`` steps; its State-Net update is timed apart and
 amortised at the trainer's schedule, and its 1200-episode wall time is extrapolated from the
 batched run's mean episode length (labelled as an estimate).
+
+State-Net update (``--sections state_update``): the preset is trained up to its first
+State-Net update (so the replay holds what it holds then), and then one update event is
+timed apart, each compiled ahead of time, warmed up and repeated: one run's E gradient steps,
+the refresh of its cached states, and the R runs' E steps one after another (``lax.map``,
+what ``state_update_mode="map"`` does when all are due) and all at once (``vmap``).
 """
 
 from __future__ import annotations
@@ -50,7 +56,7 @@ FULL = {"batch_sizes": (256, 1024, 4096, 16384), "scan_length": 100, "repeats": 
         "preset": "default", "runs": (1, 3, 48, 192), "seq_train_steps": 300, "episodes": None}
 QUICK = {"batch_sizes": (8, 32), "scan_length": 10, "repeats": 2, "seq_steps": 20,
          "preset": "tiny", "runs": (1, 2), "seq_train_steps": 40, "episodes": None}
-SECTIONS = ("env", "train", "runs", "seq_train")
+SECTIONS = ("env", "train", "runs", "seq_train", "state_update")
 WARMUP_RUNS = 2
 
 
@@ -137,22 +143,19 @@ def _memory_analysis(compiled) -> dict:
 
 def bench_train(config, seed: int = 0, warmup_chunks: int = WARMUP_RUNS) -> dict:
     """One training program run to its episode budget: compile, wall time, rates, memory."""
-    import jax.numpy as jnp
-
     from rsprior_jax import config as C
-    from rsprior_jax.runner import chunk_limit
+    from rsprior_jax.runner import chunk_limit, init_args
     from rsprior_jax.train import make_train
 
     start = time.perf_counter()
     trainer = make_train(config)
     R = config.num_seeds
-    hyp = {k: jnp.broadcast_to(v, (R,)) for k, v in C.hypers().items()}
-    runs = jax.block_until_ready(trainer.init(jax.random.split(jax.random.PRNGKey(seed), R), hyp))
+    runs = jax.block_until_ready(trainer.init(*init_args(config, C.hypers(), seed)))
     t0 = time.perf_counter()
     compiled = trainer.chunk.lower(runs).compile()
     compile_s = time.perf_counter() - t0
     steps_per_chunk = config.chunk_steps * config.num_envs * R
-    times, episodes = [], []
+    times = []
     limit = chunk_limit(config, trainer.env.config.max_steps)
     while int(np.asarray(runs.episodes).min()) < config.episodes and len(times) < limit:
         t0 = time.perf_counter()
@@ -174,6 +177,51 @@ def bench_train(config, seed: int = 0, warmup_chunks: int = WARMUP_RUNS) -> dict
             "peak_bytes_in_use": stats.get("peak_bytes_in_use"), "memory_analysis": _memory_analysis(compiled),
             "state_updates": np.asarray(runs.state_updates).tolist(),
             "finished": bool(int(np.asarray(runs.episodes).min()) >= config.episodes)}
+
+
+def _timed(fn, *args, repeats: int, warmup: int = WARMUP_RUNS) -> dict:
+    """Compile ``fn`` for ``args`` (timed), run it ``warmup`` times, then time ``repeats`` calls."""
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    for _ in range(warmup):
+        jax.block_until_ready(compiled(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        times.append(time.perf_counter() - t0)
+    return {"compile_s": compile_s, "median_s": statistics.median(times), "min_s": min(times), "max_s": max(times)}
+
+
+def bench_state_update(config, seed: int = 0, repeats: int = 5) -> dict:
+    """One State-Net update event of the preset, its parts timed apart (see the module doc)."""
+    from rsprior_jax import config as C
+    from rsprior_jax.runner import chunk_limit, init_args
+    from rsprior_jax.train import make_train
+
+    if config.representation not in ("priors", "autoencoder"):
+        raise ValueError(f"a State-Net update needs a learned State-Net; representation={config.representation!r} has none.")
+    trainer = make_train(config)
+    R = config.num_seeds
+    runs = trainer.init(*init_args(config, C.hypers(), seed))
+    limit, chunks = chunk_limit(config, trainer.env.config.max_steps), 0
+    while int(np.asarray(runs.state_updates).min()) < 1 and chunks < limit:
+        runs, _ = trainer.chunk(runs)
+        chunks += 1
+    args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
+    first = jax.tree_util.tree_map(lambda x: x[0], args)
+    one = trainer.state_update
+    res = {"num_runs": R, "state_update_steps": config.state_update_steps, "state_batch_size": config.state_batch_size,
+           "replay_transitions": config.num_envs * config.buffer_capacity, "refresh_batch_size": config.refresh_batch_size,
+           "chunks_before": chunks, "first_update_reached": bool(int(np.asarray(runs.state_updates).min()) >= 1),
+           "one_run": _timed(one, *first, repeats=repeats),
+           "in_turn": _timed(lambda *a: jax.lax.map(lambda t: one(*t), a), *args, repeats=repeats),
+           "at_once": _timed(jax.vmap(one), *args, repeats=repeats)}
+    if config.cache_features:
+        res["refresh"] = _timed(trainer.refresh_features, first[0], first[2], repeats=repeats)
+    res["at_once_over_in_turn"] = res["at_once"]["median_s"] / res["in_turn"]["median_s"]
+    return res
 
 
 def bench_sequential_train(config, steps: int, seed: int = 0, episode_length: float | None = None) -> dict:
@@ -291,6 +339,14 @@ def _table(report) -> str:
         lines.append(f"sequential training: {sq['amortised_steps_per_s']:,.1f} env-steps/s amortised "
                      f"(step {sq['step_s'] * 1e3:.1f} ms, State-Net update {sq['state_update_s']:.2f} s), "
                      f"estimated run wall {sq['estimated_run_wall_s']:,.0f} s")
+    su = report.get("state_update")
+    if su:
+        lines.append(f"State-Net update ({su['state_update_steps']} steps, batch {su['state_batch_size']}): "
+                     f"one run {su['one_run']['median_s']:.3f} s"
+                     + (f", refresh of its {su['replay_transitions']:,} cached states {su['refresh']['median_s']:.3f} s "
+                        f"(passes of {su['refresh_batch_size']})" if "refresh" in su else "")
+                     + f"; {su['num_runs']} runs in turn {su['in_turn']['median_s']:.3f} s, at once {su['at_once']['median_s']:.3f} s "
+                     f"(at once / in turn {su['at_once_over_in_turn']:.2f})")
     return "\n".join(lines)
 
 
@@ -330,7 +386,7 @@ def main(argv=None) -> dict:
                 if seq_rate and "error" not in res:
                     res["speedup_vs_sequential"] = res["steps_per_s"]["median"] / seq_rate
                 report["env"].append(res)
-    if {"train", "runs", "seq_train"} & set(args.sections):
+    if {"train", "runs", "seq_train", "state_update"} & set(args.sections):
         from rsprior_jax import config as C
         env_over = dict(C.preset(args.preset).env_overrides)
         env_over.update(overrides)
@@ -338,6 +394,10 @@ def main(argv=None) -> dict:
         from rsprior_jax.__main__ import _pairs
         extra.update(_pairs(args.set, "--set option"))
         tcfg = C.preset(args.preset, env=args.env, env_overrides=tuple(sorted(env_over.items())), **extra)
+        if "state_update" in args.sections and tcfg.representation not in ("priors", "autoencoder"):
+            print(f"error: the state_update section needs a learned State-Net; representation={tcfg.representation!r} has none.",
+                  file=sys.stderr)
+            raise SystemExit(2)
         if "train" in args.sections:
             print(f"training, preset {args.preset}: {tcfg.num_seeds} runs x {tcfg.episodes} episodes ...", file=sys.stderr, flush=True)
             report["train"] = bench_train(tcfg, args.seed)
@@ -359,6 +419,9 @@ def main(argv=None) -> dict:
                 report["train"]["speedup_vs_sequential"] = report["train"]["amortised_steps_per_s"] / seq
             for r in report.get("runs", []):
                 r["speedup_vs_sequential_runs"] = r["runs_per_s"] * report["seq_train"]["estimated_run_wall_s"]
+        if "state_update" in args.sections:
+            print(f"State-Net update of {tcfg.num_seeds} runs ...", file=sys.stderr, flush=True)
+            report["state_update"] = bench_state_update(tcfg, args.seed, args.repeats)
     print(_table(report))
     if args.json:
         with open(args.json, "w") as f:

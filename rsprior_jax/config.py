@@ -63,6 +63,8 @@ class TrainConfig:
     """Prior-loss minibatch B (B x B pairs); for autoencoder, the reconstruction minibatch."""
     cache_features: bool = True
     """Keep the frozen State-Net's states in the replay (refreshed at each State-Net update), so DDQN updates do not rerun it."""
+    refresh_batch_size: int = 4096
+    """Observations per pass when the cached states are refreshed (the replay in ceil(N*capacity/this) sequential passes; more is faster and needs more memory)."""
     state_update_mode: str = "map"
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due ones). 'map' is faster on both the CPU and the H100 (BENCHMARKS.md)."""
     eval_episodes: int = 32
@@ -73,7 +75,7 @@ class TrainConfig:
             raise ValueError(f"config {field}={getattr(self, field)!r} is invalid; {allowed}.")
         for f in ("num_seeds", "num_envs", "episodes", "chunk_steps", "state_dim", "hidden", "batch_size",
                   "updates_per_step", "target_period", "state_update_every", "state_update_steps",
-                  "state_batch_size", "eval_episodes"):
+                  "state_batch_size", "refresh_batch_size", "eval_episodes"):
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 bad(f, "it must be a positive integer")

@@ -138,6 +138,12 @@ def chunk_limit(config: C.TrainConfig, max_steps: int) -> int:
     return math.ceil(config.episodes / config.num_envs * max_steps / config.chunk_steps) + 1
 
 
+def init_args(config, hypers: dict, seed: int) -> tuple:
+    """``trainer.init``'s arguments: one key per run from ``seed``, the hyperparameters broadcast to the runs."""
+    R = config.num_seeds
+    return jax.random.split(jax.random.PRNGKey(seed), R), {k: jnp.broadcast_to(jnp.float32(v), (R,)) for k, v in hypers.items()}
+
+
 def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int = 0, resume: bool = False,
           overwrite: bool = False, progress: bool = True, checkpoint_every_s: float = 120.0, max_chunks: int | None = None,
           log=print, keep_checkpoints: int = 2) -> dict:
@@ -156,9 +162,7 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
     else:
         save_config(out, config, hypers, seed)
     trainer = make_train(config)
-    R = config.num_seeds
-    hyp = {k: jnp.broadcast_to(jnp.float32(v), (R,)) for k, v in hypers.items()}
-    runs = trainer.init(jax.random.split(jax.random.PRNGKey(seed), R), hyp)
+    runs = trainer.init(*init_args(config, hypers, seed))
     ckpt_dir = os.path.abspath(os.path.join(out, "checkpoints"))
     manager = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(max_to_keep=keep_checkpoints, create=True))
     rows, timing, chunk = [], [], 0
@@ -173,7 +177,7 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
                 timing = [r for r in list(csv.reader(f))[1:] if int(r[0]) <= chunk]
         log(f"resumed {out} at chunk {chunk} ({int(np.asarray(runs.episodes).min())} episodes)")
 
-    steps_per_chunk = config.chunk_steps * config.num_envs * R
+    steps_per_chunk = config.chunk_steps * config.num_envs * config.num_seeds
     limit = chunk_limit(config, trainer.env.config.max_steps)
     stop = {"signal": None}
     handlers = {}
@@ -289,9 +293,7 @@ def load_run(out: str, step: int | None = None):
         raise ValueError(f"{out!r} is not a run folder: it holds no config.json.")
     config, hypers, seed = load_config(out)
     trainer = make_train(config)
-    R = config.num_seeds
-    hyp = {k: jnp.broadcast_to(jnp.float32(v), (R,)) for k, v in hypers.items()}
-    abstract = jax.eval_shape(trainer.init, jax.random.split(jax.random.PRNGKey(seed), R), hyp)
+    abstract = jax.eval_shape(trainer.init, *init_args(config, hypers, seed))
     manager = ocp.CheckpointManager(os.path.abspath(os.path.join(out, "checkpoints")))
     step = manager.latest_step() if step is None else step
     if step is None:

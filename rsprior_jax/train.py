@@ -81,6 +81,7 @@ class Trainer:
     state_loss: Callable  # (s_params, batch, hypers) -> (loss, terms); batch from sample_state_batch
     sample_state_batch: Callable  # (replay, key) -> a State-Net training minibatch
     state_update: Callable  # (s_params, s_opt, replay, key, hypers) -> (s_params, s_opt, terms): one run's E steps
+    refresh_features: Callable  # (s_params, replay) -> {"feat", "next_feat"}: one run's cached states recomputed
 
 
 def make_train(config: TrainConfig) -> Trainer:
@@ -130,7 +131,7 @@ def make_train(config: TrainConfig) -> Trainer:
         out = {}
         for name, key in (("feat", "obs"), ("next_feat", "next_obs")):
             obs = jax.tree_util.tree_map(flat, data[key])
-            f = jax.lax.map(one, (obs, target), batch_size=config.state_batch_size)
+            f = jax.lax.map(one, (obs, target), batch_size=min(config.refresh_batch_size, target.shape[0]))
             out[name] = f.reshape(*data["target"].shape[:2], config.state_dim)
         return out
 
@@ -370,4 +371,5 @@ def make_train(config: TrainConfig) -> Trainer:
 
     return Trainer(config=config, env=env, init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0),
                    evaluate=jax.jit(evaluate), policy_features=features, state_net=state_net, q_net=q_net,
-                   state_loss=state_loss, sample_state_batch=sample_state_batch, state_update=state_update_one)
+                   state_loss=state_loss, sample_state_batch=sample_state_batch, state_update=state_update_one,
+                   refresh_features=refresh_features)

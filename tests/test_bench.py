@@ -13,7 +13,7 @@ def test_bench_quick_json(tmp_path):
     cmd = [sys.executable, "-m", "rsprior_jax.bench", "--quick", "--env", "env1", "--physics", "kinematic",
            "--batch-sizes", "4", "--scan-length", "2", "--repeats", "1", "--seq-steps", "3",
            "--n-beams", "16", "--camera-width", "8", "--camera-height", "6", "--json", str(path),
-           "--sections", "env,train,runs,seq_train", "--episodes", "4", "--runs", "2", "--seq-train-steps", "5"]
+           "--sections", "env,train,runs,seq_train,state_update", "--episodes", "4", "--runs", "2", "--seq-train-steps", "5"]
     env = {**os.environ, "JAX_PLATFORMS": "cpu",
            "RSPRIOR_JAX_CACHE": os.path.join(os.environ.get("TMPDIR", "/tmp"), "rsprior_jax_test_xla")}
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
@@ -49,3 +49,8 @@ def test_bench_quick_json(tmp_path):
     sq = report["seq_train"]
     assert sq["steps"] == 5 and sq["step_s"] > 0 and sq["state_update_s"] > 0 and sq["estimated_run_wall_s"] > 0
     assert "training env1" in proc.stdout and "sequential training" in proc.stdout
+    su = report["state_update"]
+    assert su["num_runs"] == 2 and su["chunks_before"] >= 1
+    for part in ("one_run", "in_turn", "at_once", "refresh"):
+        assert su[part]["compile_s"] > 0 and 0 < su[part]["min_s"] <= su[part]["median_s"] <= su[part]["max_s"], part
+    assert su["at_once_over_in_turn"] > 0 and "State-Net update" in proc.stdout
