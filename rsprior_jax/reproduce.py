@@ -12,6 +12,13 @@ robustness) runs on the runs whose representation the studies examine, the trans
 exports a run and checks the exported policy against the trainer's greedy actions, and
 ``--out`` (default ``reports/``) receives ``REPORT.md``, ``summary.json``, the figures and
 each experiment's config.
+
+The reproduction can be made in several sittings (e.g. one study group per device call):
+a finished run needs only its small files (``eval.json``, ``wall.json``, ``episodes.csv``;
+not its checkpoints) to be skipped, and an analysis or transfer check already in
+``--out/summary.json`` is kept, not redone, while its run's ``eval.json`` is unchanged (same
+preset, seed and analysis episodes). ``summary.json`` keeps the earlier sittings' entries,
+so a last call with every study writes the whole report.
 """
 
 from __future__ import annotations
@@ -116,19 +123,37 @@ def _transfer(folder, out, log, n=32):
             "agree": int((got == expected).sum()), "act_latency_ms": latency * 1e3, "env": config.env}
 
 
+def _previous(out, args) -> dict:
+    """The earlier sittings' summary.json in ``out`` if it was made with the same settings, else {}."""
+    path = os.path.join(out, "summary.json")
+    if not os.path.isfile(path):
+        return {}
+    with open(path) as f:
+        prev = json.load(f)
+    same = (prev.get("preset"), prev.get("seed"), prev.get("analysis_episodes")) == (args.preset, args.seed, args.analysis_episodes)
+    return prev if same else {}
+
+
+def _unchanged(prev, name, results) -> bool:
+    """True if ``prev`` holds run ``name`` with the same evaluation as now (so its analysis still holds)."""
+    drop = lambda r: {k: v for k, v in r.items() if k != "wall_s"}
+    return name in prev.get("results", {}) and drop(prev["results"][name]) == drop(results[name])
+
+
 def _ms(values, digits=3):
     values = [v for v in np.atleast_1d(values) if v == v]
     return f"{np.mean(values):.{digits}f} +- {np.std(values):.{digits}f}" if values else "-"
 
 
-def write_report(out, studies, alias, runs, results, analyses, transfer, args, wall_s):
+def write_report(out, studies, alias, runs, results, analyses, transfer, args, wall_s, prev=None):
     from rsprior_jax import plots
 
     fig_dir = os.path.join(out, "figures")
     os.makedirs(fig_dir, exist_ok=True)
     lines = ["# Reproduction report", "",
              f"Preset `{args.preset}`, {args.seeds or 'preset'} seeds per experiment, base seed {args.seed}; "
-             f"device {_device()}; total wall time {wall_s:.0f} s (training, analysis and report). "
+             f"device {_device()}; wall time of this call {wall_s:.0f} s (training, analysis and report; "
+             f"the experiments' training wall times sum to {sum(r['wall_s'] for r in results.values()):.0f} s). "
              f"Success and crash are over each seed's last 100 training episodes (epsilon-greedy); "
              f"'greedy' is the final evaluation; return AUC is the mean episode return over all training episodes; "
              f"+- is the std over seeds.", "",
@@ -195,9 +220,12 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, w
             {"about": about, "config": dataclasses.asdict(cfg), "hypers": {k: float(v) for k, v in hyp.items()}},
             indent=2, default=str))
     _atomic_write(os.path.join(out, "REPORT.md"), "\n".join(lines) + "\n")
+    prev = prev or {}  # earlier sittings' entries are kept for the runs this call did not plan
     _atomic_write(os.path.join(out, "summary.json"), json.dumps(
-        {"results": results, "analyses": analyses, "transfer": transfer, "alias": alias, "wall_s": wall_s,
-         "device": _device(), "preset": args.preset}, indent=2, default=float))
+        {"results": {**prev.get("results", {}), **results}, "analyses": {**prev.get("analyses", {}), **analyses},
+         "transfer": transfer or prev.get("transfer"), "alias": {**prev.get("alias", {}), **alias}, "wall_s": wall_s,
+         "device": _device(), "preset": args.preset, "seed": args.seed, "analysis_episodes": args.analysis_episodes},
+        indent=2, default=float))
 
 
 def _corr_text(a, top=2):
@@ -239,18 +267,29 @@ def main(argv=None):
         os.makedirs(args.out, exist_ok=True)
         t0 = time.perf_counter()
         results = _train_all(runs, args.runs_dir, args.seed, not args.no_progress, log)
+        prev = _previous(args.out, args)
         analyses = {}
         wanted = sorted({alias[n] for s in studies if s in ANALYSED for n in C.STUDIES[s]})
         for name in wanted:
             dest = os.path.join(args.out, "analysis", name)
+            if _unchanged(prev, name, results) and name in prev.get("analyses", {}) and os.path.isdir(dest):
+                log(f"analysis of {name}: kept from the earlier report")
+                analyses[name] = prev["analyses"][name]
+                continue
             log(f"analysis of {name}")
             analyses[name] = analyze_run(os.path.join(args.runs_dir, name), episodes=args.analysis_episodes, out=dest,
                                          log=log)
             shutil.copy(os.path.join(args.runs_dir, name, "curves.png"), os.path.join(dest, "learning_curves.png"))
         transfer = None
         if "transfer" in studies:
-            transfer = _transfer(os.path.join(args.runs_dir, alias[C.STUDIES["transfer"][0]]), args.out, log)
-        write_report(args.out, studies, alias, runs, results, analyses, transfer, args, time.perf_counter() - t0)
+            name = alias[C.STUDIES["transfer"][0]]
+            kept = prev.get("transfer")
+            if kept and _unchanged(prev, name, results) and os.path.isfile(os.path.join(args.out, kept["file"])):
+                log(f"transfer check of {name}: kept from the earlier report")
+                transfer = kept
+            else:
+                transfer = _transfer(os.path.join(args.runs_dir, name), args.out, log)
+        write_report(args.out, studies, alias, runs, results, analyses, transfer, args, time.perf_counter() - t0, prev)
         log(f"report: {os.path.join(args.out, 'REPORT.md')} ({time.perf_counter() - t0:.0f} s)")
         return 0
     except ValueError as e:

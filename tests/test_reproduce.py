@@ -1,6 +1,7 @@
 """The reproduction pipeline: the plan of every study, and a tiny end-to-end run that resumes."""
 
 import json
+import shutil
 
 import pytest
 
@@ -41,3 +42,20 @@ def test_tiny_reproduction_writes_the_report_and_skips_done_runs(tmp_path, capsy
     capsys.readouterr()
     assert reproduce.main(args) == 0
     assert capsys.readouterr().out.count("done before, skipped") == 3
+
+    # Another sitting without the checkpoints (only the runs' small files are kept): one study
+    # alone, then all three again; the analyses and the transfer check are kept, not redone.
+    for ckpt in (tmp_path / "runs").glob("*/checkpoints"):
+        shutil.rmtree(ckpt)
+    only_priors = [a if a != "priors,robustness,transfer" else "priors" for a in args]
+    assert reproduce.main(only_priors) == 0
+    log = capsys.readouterr().out
+    assert log.count("kept from the earlier report") == 2  # priors_reward, priors_action
+    kept = json.loads((out / "summary.json").read_text())
+    assert kept["transfer"] == summary["transfer"] and kept["results"]["arena_env4"] == summary["results"]["arena_env4"]
+    assert "## transfer" not in (out / "REPORT.md").read_text()
+    assert reproduce.main(args) == 0
+    assert capsys.readouterr().out.count("kept from the earlier report") == 3  # two analyses and the transfer check
+    again = json.loads((out / "summary.json").read_text())
+    assert again["analyses"] == summary["analyses"] and again["transfer"] == summary["transfer"]
+    assert "## transfer" in (out / "REPORT.md").read_text()
