@@ -14,10 +14,3 @@ timeout 260 python -m rsprior_jax.bench --sections train,runs,seq_train --runs 1
   --json "$OUT/bench_train.json" 2> "$OUT/bench_train.err" | tee "$OUT/bench_train.txt"
 timeout 120 python -m rsprior_jax.bench --sections train --episodes 300 --set cache_features=false state_update_mode=map \
   --json "$OUT/bench_train_before.json" 2> "$OUT/bench_train_before.err" | tee "$OUT/bench_train_before.txt"
-# One State-Net update event, its parts apart: 3 runs (default) and 24 runs (a sweep chunk);
-# the cached-state refresh in passes of 4096 (default) and of 256 (before).
-for set in "num_seeds=3" "num_seeds=24" "num_seeds=3 refresh_batch_size=256"; do
-  tag=$(echo "$set" | tr ' =' '_-')
-  timeout 150 python -m rsprior_jax.bench --sections state_update --set $set \
-    --json "$OUT/bench_state_update_$tag.json" 2> "$OUT/bench_state_update_$tag.err" | tee "$OUT/bench_state_update_$tag.txt"
-done

@@ -65,6 +65,8 @@ class TrainConfig:
     """Keep the frozen State-Net's states in the replay (refreshed at each State-Net update), so DDQN updates do not rerun it."""
     refresh_batch_size: int = 4096
     """Observations per pass when the cached states are refreshed (the replay in ceil(N*capacity/this) sequential passes; more is faster and needs more memory)."""
+    conv_impl: str = "lax"
+    """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv) or 'patches' (patches @ kernel: the same parameters and result; a batched matmul under vmap over runs). Acting and the cached-state refresh use nn.Conv."""
     state_update_mode: str = "map"
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due ones). 'map' is faster on both the CPU and the H100 (BENCHMARKS.md)."""
     eval_episodes: int = 32
@@ -85,6 +87,8 @@ class TrainConfig:
             bad("random_episodes", "the first State-Net update needs replay data, so it must be at least 1")
         if self.buffer_capacity < 2:
             bad("buffer_capacity", "it must be at least 2")
+        if self.conv_impl not in ("lax", "patches"):
+            bad("conv_impl", "use 'lax' or 'patches'")
         if self.state_update_mode not in ("vmap", "map"):
             bad("state_update_mode", "use 'vmap' or 'map'")
         if self.representation not in REPRESENTATIONS:
@@ -139,6 +143,7 @@ PRESETS = {
     "tiny": TrainConfig(num_seeds=2, num_envs=4, episodes=24, buffer_capacity=400, chunk_steps=25,
                         batch_size=32, updates_per_step=1, target_period=50, random_episodes=8,
                         state_update_every=8, state_update_steps=10, state_batch_size=32, eval_episodes=4,
+                        conv_impl="patches",  # on the CPU 2.3x faster State-Net updates (BENCHMARKS.md)
                         env_overrides=(("n_beams", 40), ("max_steps", 60))),
 }
 

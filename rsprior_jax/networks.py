@@ -13,23 +13,58 @@ from __future__ import annotations
 from typing import Sequence
 
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
 
 MODALITIES = ("camera+lidar", "camera", "lidar")
+CONV_IMPLS = ("lax", "patches")
 # Equal to rsprior_jax.sim.sensors.LIDAR_MAX_RANGE (tested); repeated so this module needs no simulator.
 LIDAR_MAX_RANGE = 3.5  # m
+
+
+class PatchConv(nn.Module):
+    """``nn.Conv``'s parameters (kernel [*window, in, out], bias [out]) and result, computed as
+    image patches @ kernel. Under ``vmap`` over per-run weights this is a batched matmul, where
+    ``nn.Conv`` becomes a grouped convolution."""
+
+    features: int
+    kernel_size: Sequence[int]
+    strides: Sequence[int]
+    padding: str = "SAME"
+
+    @nn.compact
+    def __call__(self, x):
+        window = tuple(self.kernel_size)
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (*window, x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        padding = self.padding
+        if padding == "CIRCULAR":  # as nn.Conv: wrap-pad ((k - 1) // 2, k // 2), then VALID
+            x = jnp.pad(x, [(0, 0), *[((k - 1) // 2, k // 2) for k in window], (0, 0)], mode="wrap")
+            padding = "VALID"
+        spatial = "DHW"[-len(window):]
+        dims = (f"N{spatial}C", f"OI{spatial}", f"N{spatial}C")
+        patches = jax.lax.conv_general_dilated_patches(x, window, tuple(self.strides), padding, dimension_numbers=dims)
+        return patches @ jnp.moveaxis(kernel, -2, 0).reshape(-1, self.features) + bias  # patches: channel-major
+
+
+def _conv(impl):
+    if impl not in CONV_IMPLS:
+        raise ValueError(f"conv_impl {impl!r} is unknown; use one of {CONV_IMPLS}.")
+    return nn.Conv if impl == "lax" else PatchConv
 
 
 class CameraBranch(nn.Module):
     state_dim: int
     hidden: int = 64
+    conv_impl: str = "lax"
 
     @nn.compact
     def __call__(self, image):
         """image [B, H, W, 3] uint8 -> [B, n]."""
+        conv = _conv(self.conv_impl)
         x = image.astype(jnp.float32) / 255.0 - 0.5
-        x = nn.relu(nn.Conv(16, (5, 5), strides=(2, 2), name="conv1")(x))
-        x = nn.relu(nn.Conv(32, (3, 3), strides=(2, 2), name="conv2")(x))
+        x = nn.relu(conv(16, (5, 5), strides=(2, 2), name="conv1")(x))
+        x = nn.relu(conv(32, (3, 3), strides=(2, 2), name="conv2")(x))
         x = x.reshape(x.shape[0], -1)
         x = nn.relu(nn.Dense(self.hidden, name="dense")(x))
         return nn.Dense(self.state_dim, name="out")(x)
@@ -39,13 +74,14 @@ class LidarBranch(nn.Module):
     state_dim: int
     hidden: int = 64
     max_range: float = LIDAR_MAX_RANGE
+    conv_impl: str = "lax"
 
     @nn.compact
     def __call__(self, ranges):
         """ranges [B, n_beams] float32 metres -> [B, n]."""
         x = (ranges / self.max_range)[..., None]
         # The scan is a ring: beam 0 and beam n-1 are neighbours.
-        x = nn.relu(nn.Conv(8, (7,), strides=(2,), padding="CIRCULAR", name="conv")(x))
+        x = nn.relu(_conv(self.conv_impl)(8, (7,), strides=(2,), padding="CIRCULAR", name="conv")(x))
         x = x.reshape(x.shape[0], -1)
         x = nn.relu(nn.Dense(self.hidden, name="dense")(x))
         return nn.Dense(self.state_dim, name="out")(x)
@@ -56,6 +92,8 @@ class StateNet(nn.Module):
     modality: str = "camera+lidar"
     hidden: int = 64
     lidar_max_range: float = LIDAR_MAX_RANGE
+    conv_impl: str = "lax"
+    """'lax' (nn.Conv) or 'patches' (PatchConv): the same parameters and result."""
 
     @nn.compact
     def __call__(self, camera, lidar, target=None):
@@ -64,9 +102,9 @@ class StateNet(nn.Module):
             raise ValueError(f"modality {self.modality!r} is unknown; use one of {MODALITIES}.")
         parts = []
         if "camera" in self.modality:
-            parts.append(CameraBranch(self.state_dim, self.hidden, name="camera")(camera))
+            parts.append(CameraBranch(self.state_dim, self.hidden, self.conv_impl, name="camera")(camera))
         if "lidar" in self.modality:
-            parts.append(LidarBranch(self.state_dim, self.hidden, self.lidar_max_range, name="lidar")(lidar))
+            parts.append(LidarBranch(self.state_dim, self.hidden, self.lidar_max_range, self.conv_impl, name="lidar")(lidar))
         if target is not None:
             parts.append(target)
         return nn.Dense(self.state_dim, name="fuse")(jnp.concatenate(parts, -1))

@@ -94,6 +94,8 @@ def make_train(config: TrainConfig) -> Trainer:
     # so DDQN updates read them instead of running the State-Net on every minibatch.
     cached = config.cache_features and rep in ("priors", "autoencoder")
     state_net = StateNet(config.state_dim, config.modality, config.hidden, LIDAR_MAX_RANGE)
+    # The State-Net update's gradient steps may compute the same convolutions another way (conv_impl).
+    state_net_update = state_net.clone(conv_impl=config.conv_impl)
     q_net = QNet(env.num_actions, tuple(config.q_hidden))
     obs_spec = env.observation_spec()
     decoder = Decoder(obs_spec["camera"].shape[:2], obs_spec["lidar"].shape[0], config.modality, config.hidden)
@@ -257,15 +259,15 @@ def make_train(config: TrainConfig) -> Trainer:
         """The State-Net's training loss on a ``sample_state_batch`` batch -> (loss, PRIOR_TERMS terms)."""
         if rep == "autoencoder":
             obs = batch["obs"]
-            s = state_net.apply(p, obs["camera"], obs["lidar"], batch["target"] if multi else None)
+            s = state_net_update.apply(p, obs["camera"], obs["lidar"], batch["target"] if multi else None)
             recon = decoder.apply({"params": p["decoder"]}, s)
             loss = reconstruction_loss(recon, obs["camera"], obs["lidar"], LIDAR_MAX_RANGE)
             return loss, {k: loss if k == "total" else jnp.zeros_like(loss) for k in PRIOR_TERMS}
         first, second = batch
         valid = ~(first["terminated"] | first["truncated"])
         tgt = first["target"] if multi else None
-        s = state_net.apply(p, first["obs"]["camera"], first["obs"]["lidar"], tgt)
-        s_next = state_net.apply(p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt)
+        s = state_net_update.apply(p, first["obs"]["camera"], first["obs"]["lidar"], tgt)
+        s_next = state_net_update.apply(p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt)
         losses = priors.prior_losses(s, s_next, first["reward"], second["reward"], first["action"], valid,
                                      config.prior_kind, hypers["reward_change_tol"], hypers["reward_diff_tol"])
         return priors.total_loss(losses, {k: hypers[k] for k in priors.DEFAULT_WEIGHTS}, p)

@@ -1,0 +1,47 @@
+"""The State-Net's two convolution implementations: the same parameters, outputs and gradients."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rsprior_jax.networks import StateNet
+
+
+def _inputs(B=3, H=12, W=16, beams=40):
+    k1, k2 = jax.random.split(jax.random.PRNGKey(0))
+    camera = jax.random.randint(k1, (B, H, W, 3), 0, 256).astype(jnp.uint8)
+    lidar = jax.random.uniform(k2, (B, beams), minval=0.1, maxval=3.5)
+    return camera, lidar
+
+
+@pytest.mark.parametrize("modality", ["camera+lidar", "camera", "lidar"])
+def test_patch_convolutions_equal_nn_conv(modality):
+    camera, lidar = _inputs()
+    lax_net, patch_net = (StateNet(5, modality, 16, conv_impl=impl) for impl in ("lax", "patches"))
+    params = lax_net.init(jax.random.PRNGKey(1), camera, lidar)
+    # Same parameter tree (names, shapes, initial values) ...
+    same_init = patch_net.init(jax.random.PRNGKey(1), camera, lidar)
+    assert jax.tree_util.tree_structure(same_init) == jax.tree_util.tree_structure(params)
+    for a, b in zip(jax.tree_util.tree_leaves(same_init), jax.tree_util.tree_leaves(params)):
+        np.testing.assert_array_equal(a, b)
+    # ... same states and gradients.
+    np.testing.assert_allclose(patch_net.apply(params, camera, lidar), lax_net.apply(params, camera, lidar), atol=1e-5)
+    loss = lambda net: (lambda p: jnp.sum(jnp.sin(net.apply(p, camera, lidar))))
+    g_lax, g_patch = jax.grad(loss(lax_net))(params), jax.grad(loss(patch_net))(params)
+    for a, b in zip(jax.tree_util.tree_leaves(g_patch), jax.tree_util.tree_leaves(g_lax)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_patch_convolutions_under_vmap_over_runs():
+    camera, lidar = _inputs()
+    lax_net, patch_net = (StateNet(4, "camera+lidar", 16, conv_impl=impl) for impl in ("lax", "patches"))
+    params = jax.vmap(lambda k: lax_net.init(k, camera, lidar))(jax.random.split(jax.random.PRNGKey(2), 2))
+    run = lambda net: jax.vmap(lambda p: net.apply(p, camera, lidar))(params)
+    np.testing.assert_allclose(run(patch_net), run(lax_net), atol=1e-5)
+
+
+def test_unknown_conv_impl_is_refused():
+    camera, lidar = _inputs()
+    with pytest.raises(ValueError, match="conv_impl"):
+        StateNet(4, "camera", 16, conv_impl="fft").init(jax.random.PRNGKey(0), camera, lidar)
