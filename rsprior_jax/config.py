@@ -14,7 +14,7 @@ from typing import Any
 import jax.numpy as jnp
 
 from rsprior_jax.envs import EnvConfig, env_config
-from rsprior_jax.networks import MODALITIES
+from rsprior_jax.networks import CONV_IMPLS, MODALITIES
 from rsprior_jax.priors import DEFAULT_WEIGHTS, KINDS
 
 REPRESENTATIONS = ("priors", "true_pose", "end_to_end", "autoencoder")
@@ -87,8 +87,8 @@ class TrainConfig:
             bad("random_episodes", "the first State-Net update needs replay data, so it must be at least 1")
         if self.buffer_capacity < 2:
             bad("buffer_capacity", "it must be at least 2")
-        if self.conv_impl not in ("lax", "patches"):
-            bad("conv_impl", "use 'lax' or 'patches'")
+        if self.conv_impl not in CONV_IMPLS:
+            bad("conv_impl", f"use one of {CONV_IMPLS}")
         if self.state_update_mode not in ("vmap", "map"):
             bad("state_update_mode", "use 'vmap' or 'map'")
         if self.representation not in REPRESENTATIONS:

@@ -220,10 +220,14 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, w
             {"about": about, "config": dataclasses.asdict(cfg), "hypers": {k: float(v) for k, v in hyp.items()}},
             indent=2, default=str))
     _atomic_write(os.path.join(out, "REPORT.md"), "\n".join(lines) + "\n")
-    prev = prev or {}  # earlier sittings' entries are kept for the runs this call did not plan
+    # Earlier sittings' entries are kept, less those of runs that have changed since.
+    prev = prev or {}
+    still = lambda name: name not in results or _unchanged(prev, name, results)
+    kept = {k: v for k, v in prev.get("analyses", {}).items() if still(k)}
+    old_transfer = prev.get("transfer") if prev.get("transfer") and still(prev["transfer"].get("run")) else None
     _atomic_write(os.path.join(out, "summary.json"), json.dumps(
-        {"results": {**prev.get("results", {}), **results}, "analyses": {**prev.get("analyses", {}), **analyses},
-         "transfer": transfer or prev.get("transfer"), "alias": {**prev.get("alias", {}), **alias}, "wall_s": wall_s,
+        {"results": {**prev.get("results", {}), **results}, "analyses": {**kept, **analyses},
+         "transfer": transfer or old_transfer, "alias": {**prev.get("alias", {}), **alias}, "wall_s": wall_s,
          "device": _device(), "preset": args.preset, "seed": args.seed, "analysis_episodes": args.analysis_episodes},
         indent=2, default=float))
 
@@ -288,7 +292,7 @@ def main(argv=None):
                 log(f"transfer check of {name}: kept from the earlier report")
                 transfer = kept
             else:
-                transfer = _transfer(os.path.join(args.runs_dir, name), args.out, log)
+                transfer = {**_transfer(os.path.join(args.runs_dir, name), args.out, log), "run": name}
         write_report(args.out, studies, alias, runs, results, analyses, transfer, args, time.perf_counter() - t0, prev)
         log(f"report: {os.path.join(args.out, 'REPORT.md')} ({time.perf_counter() - t0:.0f} s)")
         return 0
