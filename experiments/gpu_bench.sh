@@ -4,8 +4,10 @@
 # without cached states and with per-run State-Net updates (the "before" row; a shorter
 # episode budget, as only its steady rate is compared). Results into $OUT as they come.
 set -u
-OUT=${OUT:-results/gpu}
-mkdir -p "$OUT"
+DEST=${OUT:-results/gpu}
+OUT=$(mktemp -d)/bench  # the device returns few files per call: all of them archived at the end
+mkdir -p "$OUT" "$DEST"
+trap 'tar czf "$DEST/bench.tgz" -C "$(dirname "$OUT")" bench' EXIT
 export RSPRIOR_JAX_CACHE=${RSPRIOR_JAX_CACHE:-/tmp/rsprior_xla}
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
 timeout 200 python -m rsprior_jax.bench --sections env --physics kinematic --step batch,vmap --batch-sizes 4096,16384 \

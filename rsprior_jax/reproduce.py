@@ -48,8 +48,10 @@ def plan(studies, preset, **overrides) -> tuple[dict, dict]:
     unknown = [s for s in studies if s not in C.STUDIES]
     if unknown:
         raise ValueError(f"unknown stud(y/ies) {', '.join(unknown)}; use some of {', '.join(C.STUDIES)}.")
-    alias, runs, seen = {}, {}, {}
-    for study in studies:
+    # Names are decided over every study in one fixed order, so that a shared config runs under
+    # the same name whichever studies a call asks for (sittings then share their runs).
+    alias, every, seen = {}, {}, {}
+    for study in C.STUDIES:
         for name in C.STUDIES[study]:
             if name in alias:
                 continue
@@ -59,8 +61,9 @@ def plan(studies, preset, **overrides) -> tuple[dict, dict]:
                 alias[name] = seen[k]
                 continue
             seen[k] = alias[name] = name
-            runs[name] = (cfg, hyp, C.EXPERIMENTS[name]["about"])
-    return alias, runs
+            every[name] = (cfg, hyp, C.EXPERIMENTS[name]["about"])
+    wanted = [name for study in studies for name in C.STUDIES[study]]
+    return {n: alias[n] for n in wanted}, {r: every[r] for r in dict.fromkeys(alias[n] for n in wanted)}
 
 
 def _train_all(runs, runs_dir, seed, progress, log):
@@ -70,13 +73,13 @@ def _train_all(runs, runs_dir, seed, progress, log):
     for i, (name, (cfg, hyp, about)) in enumerate(runs.items(), 1):
         folder = os.path.join(runs_dir, name)
         wall_file = os.path.join(folder, "wall.json")
+        resume = os.path.isfile(os.path.join(folder, "config.json"))
+        if resume and runner.load_config(folder) != (cfg, {k: float(v) for k, v in hyp.items()}, seed):
+            raise ValueError(f"run folder {folder!r} holds another config or seed than experiment {name!r}; "
+                             "remove it or use another --runs-dir.")
         if os.path.isfile(os.path.join(folder, "eval.json")) and os.path.isfile(wall_file):
             log(f"[{i}/{len(runs)}] {name}: done before, skipped")
         else:
-            resume = os.path.isfile(os.path.join(folder, "config.json"))
-            if resume and runner.load_config(folder) != (cfg, {k: float(v) for k, v in hyp.items()}, seed):
-                raise ValueError(f"run folder {folder!r} holds another config or seed than experiment {name!r}; "
-                                 "remove it or use another --runs-dir.")
             log(f"[{i}/{len(runs)}] {name}: {about} ({'resuming' if resume else f'{cfg.num_seeds} seeds'})")
             before = json.load(open(wall_file))["wall_s"] if os.path.isfile(wall_file) else 0.0
             t0 = time.perf_counter()
@@ -130,14 +133,33 @@ def _previous(out, args) -> dict:
         return {}
     with open(path) as f:
         prev = json.load(f)
-    same = (prev.get("preset"), prev.get("seed"), prev.get("analysis_episodes")) == (args.preset, args.seed, args.analysis_episodes)
-    return prev if same else {}
+    keys = ("preset", "seed", "seeds", "episodes", "analysis_episodes")
+    return prev if all(prev.get(k) == getattr(args, k) for k in keys) else {}
 
 
 def _unchanged(prev, name, results) -> bool:
     """True if ``prev`` holds run ``name`` with the same evaluation as now (so its analysis still holds)."""
     drop = lambda r: {k: v for k, v in r.items() if k != "wall_s"}
     return name in prev.get("results", {}) and drop(prev["results"][name]) == drop(results[name])
+
+
+def _drop_checkpoints(args, overrides, log):
+    """Delete the checkpoints of finished runs whose analysis (and transfer check) any study needs are in summary.json."""
+    alias, runs = plan(list(C.STUDIES), args.preset, **overrides)
+    with open(os.path.join(args.out, "summary.json")) as f:
+        summary = json.load(f)
+    analysed = {alias[n] for s in ANALYSED for n in C.STUDIES[s]}
+    transfer_run = alias[C.STUDIES["transfer"][0]]
+    for name in runs:
+        folder = os.path.join(args.runs_dir, name)
+        ckpt = os.path.join(folder, "checkpoints")
+        if not os.path.isdir(ckpt) or not os.path.isfile(os.path.join(folder, "eval.json")):
+            continue
+        if (name in analysed and name not in summary["analyses"]) or \
+                (name == transfer_run and (summary.get("transfer") or {}).get("run") != name):
+            continue
+        shutil.rmtree(ckpt)
+        log(f"{name}: checkpoints deleted (finished, analysed)")
 
 
 def _ms(values, digits=3):
@@ -224,11 +246,13 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, w
     prev = prev or {}
     still = lambda name: name not in results or _unchanged(prev, name, results)
     kept = {k: v for k, v in prev.get("analyses", {}).items() if still(k)}
-    old_transfer = prev.get("transfer") if prev.get("transfer") and still(prev["transfer"].get("run")) else None
+    old = prev.get("transfer") or {}
+    old_transfer = old if old.get("run") and still(old["run"]) else None  # one without its run's name is not kept
     _atomic_write(os.path.join(out, "summary.json"), json.dumps(
         {"results": {**prev.get("results", {}), **results}, "analyses": {**kept, **analyses},
          "transfer": transfer or old_transfer, "alias": {**prev.get("alias", {}), **alias}, "wall_s": wall_s,
-         "device": _device(), "preset": args.preset, "seed": args.seed, "analysis_episodes": args.analysis_episodes},
+         "device": _device(), "preset": args.preset, "seed": args.seed, "seeds": args.seeds, "episodes": args.episodes,
+         "analysis_episodes": args.analysis_episodes},
         indent=2, default=float))
 
 
@@ -257,6 +281,9 @@ def main(argv=None):
     p.add_argument("--runs-dir", default=os.path.join("runs", "reproduce"), help="run folders (default runs/reproduce)")
     p.add_argument("--analysis-episodes", type=int, default=32, help="greedy episodes per seed for the analysis")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    p.add_argument("--drop-checkpoints", action="store_true",
+                   help="after the report, delete the checkpoints of finished runs that no study needs any more "
+                        "(their analysis and transfer check are in summary.json), for carrying the run folders")
     args = p.parse_args(argv)
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     log = lambda msg: print(msg, flush=True)
@@ -287,14 +314,16 @@ def main(argv=None):
         transfer = None
         if "transfer" in studies:
             name = alias[C.STUDIES["transfer"][0]]
-            kept = prev.get("transfer")
-            if kept and _unchanged(prev, name, results) and os.path.isfile(os.path.join(args.out, kept["file"])):
+            kept = prev.get("transfer") or {}
+            if kept.get("run") == name and _unchanged(prev, name, results) and os.path.isfile(os.path.join(args.out, kept["file"])):
                 log(f"transfer check of {name}: kept from the earlier report")
                 transfer = kept
             else:
                 transfer = {**_transfer(os.path.join(args.runs_dir, name), args.out, log), "run": name}
         write_report(args.out, studies, alias, runs, results, analyses, transfer, args, time.perf_counter() - t0, prev)
         log(f"report: {os.path.join(args.out, 'REPORT.md')} ({time.perf_counter() - t0:.0f} s)")
+        if args.drop_checkpoints:
+            _drop_checkpoints(args, overrides, log)
         return 0
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

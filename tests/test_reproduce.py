@@ -40,13 +40,16 @@ def test_tiny_reproduction_writes_the_report_and_skips_done_runs(tmp_path, capsy
     assert json.loads((out / "configs" / "priors_action.json").read_text())["config"]["prior_kind"] == "action"
 
     capsys.readouterr()
-    assert reproduce.main(args) == 0
+    assert reproduce.main(args + ["--drop-checkpoints"]) == 0
     assert capsys.readouterr().out.count("done before, skipped") == 3
+    # Checkpoints go where nothing needs them any more; arena_env4's analysis (arenas study) is still to come.
+    runs = tmp_path / "runs"
+    assert not (runs / "priors_reward" / "checkpoints").exists() and not (runs / "priors_action" / "checkpoints").exists()
+    assert (runs / "arena_env4" / "checkpoints").is_dir()
 
-    # Another sitting without the checkpoints (only the runs' small files are kept): one study
+    # Other sittings without those checkpoints (only the runs' small files are kept): one study
     # alone, then all three again; the analyses and the transfer check are kept, not redone.
-    for ckpt in (tmp_path / "runs").glob("*/checkpoints"):
-        shutil.rmtree(ckpt)
+    shutil.rmtree(runs / "arena_env4" / "checkpoints")
     only_priors = [a if a != "priors,robustness,transfer" else "priors" for a in args]
     assert reproduce.main(only_priors) == 0
     log = capsys.readouterr().out
