@@ -2,14 +2,10 @@
 # One GPU, the benchmarks: env-only (step_batch vs vmap(step)), the training benchmark
 # (default preset; one run alone; the sequential training baseline), and the training step
 # without cached states and with per-run State-Net updates (the "before" row; a shorter
-# episode budget, as only its steady rate is compared). Results into $OUT as they come.
+# episode budget, as only its steady rate is compared). Results archived as $OUT/bench.tgz.
 set -u
-DEST=${OUT:-results/gpu}
-OUT=$(mktemp -d)/bench  # the device returns few files per call: all of them archived at the end
-mkdir -p "$OUT" "$DEST"
-trap 'tar czf "$DEST/bench.tgz" -C "$(dirname "$OUT")" bench' EXIT
-export RSPRIOR_JAX_CACHE=${RSPRIOR_JAX_CACHE:-/tmp/rsprior_xla}
-nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
+source "$(dirname "$0")/gpu_start.sh"
+gpu_start bench  # results: $OUT/bench.tgz
 timeout 200 python -m rsprior_jax.bench --sections env --physics kinematic --step batch,vmap --batch-sizes 4096,16384 \
   --json "$OUT/bench_env.json" 2> "$OUT/bench_env.err" | tee "$OUT/bench_env.txt"
 timeout 260 python -m rsprior_jax.bench --sections train,runs,seq_train --runs 1 --seq-train-steps 200 \

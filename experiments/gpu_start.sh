@@ -1,0 +1,11 @@
+# Sourced by the GPU scripts: `gpu_start TAG` makes $OUT a fresh folder whose files are
+# archived as $DEST/TAG.tgz on exit (the device returns few files per call; DEST is the
+# caller's $OUT, default results/gpu), turns on the XLA cache and names the GPU.
+gpu_start() {
+  DEST=${OUT:-results/gpu}
+  OUT=$(mktemp -d)/$1
+  mkdir -p "$OUT" "$DEST"
+  trap "tar czf '$DEST/$1.tgz' -C '$(dirname "$OUT")' '$1'" EXIT
+  export RSPRIOR_JAX_CACHE=${RSPRIOR_JAX_CACHE:-/tmp/rsprior_xla}
+  nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
+}
