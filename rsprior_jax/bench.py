@@ -194,14 +194,21 @@ def _timed(fn, *args, repeats: int, warmup: int = WARMUP_RUNS) -> dict:
     return {"compile_s": compile_s, "median_s": statistics.median(times), "min_s": min(times), "max_s": max(times)}
 
 
+def _check_state_update(config):
+    from rsprior_jax.config import STATE_UPDATED
+
+    if config.representation not in STATE_UPDATED:
+        raise ValueError(f"the state_update section needs a State-Net with its own updates ({', '.join(STATE_UPDATED)}); "
+                         f"representation={config.representation!r} has none.")
+
+
 def bench_state_update(config, seed: int = 0, repeats: int = 5) -> dict:
     """One State-Net update event of the preset, its parts timed apart (see the module doc)."""
     from rsprior_jax import config as C
     from rsprior_jax.runner import chunk_limit, init_args
     from rsprior_jax.train import make_train
 
-    if config.representation not in ("priors", "autoencoder"):
-        raise ValueError(f"a State-Net update needs a learned State-Net; representation={config.representation!r} has none.")
+    _check_state_update(config)
     trainer = make_train(config)
     R = config.num_seeds
     runs = trainer.init(*init_args(config, C.hypers(), seed))
@@ -394,10 +401,12 @@ def main(argv=None) -> dict:
         from rsprior_jax.__main__ import _pairs
         extra.update(_pairs(args.set, "--set option"))
         tcfg = C.preset(args.preset, env=args.env, env_overrides=tuple(sorted(env_over.items())), **extra)
-        if "state_update" in args.sections and tcfg.representation not in ("priors", "autoencoder"):
-            print(f"error: the state_update section needs a learned State-Net; representation={tcfg.representation!r} has none.",
-                  file=sys.stderr)
-            raise SystemExit(2)
+        if "state_update" in args.sections:  # refused before the other sections spend their time
+            try:
+                _check_state_update(tcfg)
+            except ValueError as e:
+                print(f"error: {e}", file=sys.stderr)
+                raise SystemExit(2)
         if "train" in args.sections:
             print(f"training, preset {args.preset}: {tcfg.num_seeds} runs x {tcfg.episodes} episodes ...", file=sys.stderr, flush=True)
             report["train"] = bench_train(tcfg, args.seed)

@@ -18,6 +18,7 @@ from rsprior_jax.networks import CONV_IMPLS, MODALITIES
 from rsprior_jax.priors import DEFAULT_WEIGHTS, KINDS
 
 REPRESENTATIONS = ("priors", "true_pose", "end_to_end", "autoencoder")
+STATE_UPDATED = ("priors", "autoencoder")  # representations whose State-Net has its own, scheduled updates
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,7 +84,7 @@ class TrainConfig:
                 bad(f, "it must be a positive integer")
         if not isinstance(self.random_episodes, int) or self.random_episodes < 0:
             bad("random_episodes", "it must be a non-negative integer")
-        if self.random_episodes < 1 and self.representation in ("priors", "autoencoder"):
+        if self.random_episodes < 1 and self.representation in STATE_UPDATED:
             bad("random_episodes", "the first State-Net update needs replay data, so it must be at least 1")
         if self.buffer_capacity < 2:
             bad("buffer_capacity", "it must be at least 2")

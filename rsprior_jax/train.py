@@ -30,7 +30,7 @@ import optax
 from flax import struct
 
 from rsprior_jax import buffer, ddqn, priors
-from rsprior_jax.config import TrainConfig
+from rsprior_jax.config import STATE_UPDATED, TrainConfig
 from rsprior_jax.envs import EnvState, NavEnv, make
 from rsprior_jax.networks import Decoder, QNet, StateNet, pose_features, reconstruction_loss
 from rsprior_jax.sim.sensors import LIDAR_MAX_RANGE
@@ -92,7 +92,7 @@ def make_train(config: TrainConfig) -> Trainer:
     rep = config.representation
     # A frozen State-Net's states are kept in the replay (refreshed after each State-Net update),
     # so DDQN updates read them instead of running the State-Net on every minibatch.
-    cached = config.cache_features and rep in ("priors", "autoencoder")
+    cached = config.cache_features and rep in STATE_UPDATED
     state_net = StateNet(config.state_dim, config.modality, config.hidden, LIDAR_MAX_RANGE)
     # The State-Net update's gradient steps may compute the same convolutions another way (conv_impl).
     state_net_update = state_net.clone(conv_impl=config.conv_impl)
@@ -331,7 +331,7 @@ def make_train(config: TrainConfig) -> Trainer:
         actions, feats, keys, k_q = jax.vmap(act)(runs)
         new = env_step(runs, actions)
         runs, metrics = jax.vmap(learn)(runs, new, actions, feats, keys, k_q)
-        if rep in ("priors", "autoencoder"):
+        if rep in STATE_UPDATED:
             runs = maybe_state_update(runs)
         return runs, metrics
 
