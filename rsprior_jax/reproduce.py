@@ -1,6 +1,6 @@
 """Every study of the SPEC's section 4 in one command, with a Markdown report.
 
-    python -m rsprior_jax.reproduce [--preset tiny] [--seeds 3] [--studies modalities,priors,...]
+    python -m rsprior_jax.reproduce [--preset tiny] [--seeds 3] [--studies modalities,priors,...] [--jobs 6]
 
 Each experiment of ``config.EXPERIMENTS`` the chosen studies need (``config.STUDIES``) is one
 run folder under ``--runs-dir`` trained with all its seeds at once (``runner.train``); runs
@@ -11,7 +11,13 @@ resumed from its last checkpoint (written every 120 s and on SIGINT/SIGTERM). Th
 robustness) runs on the runs whose representation the studies examine, the transfer study
 exports a run and checks the exported policy against the trainer's greedy actions, and
 ``--out`` (default ``reports/``) receives ``REPORT.md``, ``summary.json``, the figures and
-each experiment's config.
+each experiment's config (``reproduce_report``).
+
+``--jobs N`` trains and analyses N experiments at a time, each in a worker process of its own
+(``run_experiment``): on one GPU the latency-bound runs overlap their compiles, host work
+and small kernels. SIGINT/SIGTERM (to the driver or to all) lets the chunks and analyses in
+flight finish, checkpoints the interrupted runs, starts nothing more and records what
+finished in ``summary.json``; a failed experiment does not stop the others (exit code 1).
 
 The reproduction can be made in several sittings (e.g. one study group per device call):
 a finished run needs only its small files (``eval.json``, ``wall.json``, ``episodes.csv``;
@@ -24,20 +30,20 @@ so a last call with every study writes the whole report.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as cf
 import dataclasses
 import json
+import multiprocessing as mp
 import os
 import shutil
+import signal
 import sys
 import time
 
 import numpy as np
 
 from rsprior_jax import config as C
-
-# Studies whose runs get the representation analysis (PCA, t-SNE, GTC, KNN-MSE, robustness).
-ANALYSED = ("baselines", "arenas", "rewards", "multi_target", "robustness", "state_dim", "modalities", "priors")
-
+from rsprior_jax.reproduce_report import ANALYSED, device_name, unchanged, write_report, write_summary
 
 def _key(cfg, hypers):
     return json.dumps([dataclasses.asdict(cfg), {k: float(v) for k, v in hypers.items()}], sort_keys=True, default=str)
@@ -66,33 +72,140 @@ def plan(studies, preset, **overrides) -> tuple[dict, dict]:
     return {n: alias[n] for n in wanted}, {r: every[r] for r in dict.fromkeys(alias[n] for n in wanted)}
 
 
-def _train_all(runs, runs_dir, seed, progress, log):
+# Runs whose State-Net learns from the TD loss or a reconstruction take longest (GPU, default
+# preset: 104 s and 66 s against about 40 s), so with several experiments at a time they start first.
+_LONGEST_FIRST = ("end_to_end", "autoencoder")
+
+_stop = {"requested": False}
+
+
+def _request_stop(signum, _frame):
+    _stop["requested"] = True
+
+
+def _worker_start():
+    """Each worker process: SIGINT/SIGTERM ask it to stop after the chunk or analysis in flight; the XLA cache on."""
+    from rsprior_jax import enable_compile_cache
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, _request_stop)
+    enable_compile_cache()
+
+
+def run_experiment(job: dict) -> dict:
+    """Train one experiment's run (or skip it when finished) and analyse it (or keep the earlier analysis).
+
+    ``job``: name, config, hypers, about, folder, seed, progress, label, analyse (bool),
+    dest (the analysis folder), analysis_episodes, prev (the earlier summary). Returns
+    {"name", "result": eval.json plus wall_s, or None when stopped, "analysis": dict or None}.
+    Runs in a worker process or, with one job at a time, in the driver.
+    """
     from rsprior_jax import runner
 
-    results = {}
-    for i, (name, (cfg, hyp, about)) in enumerate(runs.items(), 1):
+    name, folder, cfg, hyp = job["name"], job["folder"], job["config"], job["hypers"]
+    log = lambda msg: print(f"{job['label']}{msg}", flush=True)
+    done = {"name": name, "result": None, "analysis": None}
+    if _stop["requested"]:
+        return done
+    wall_file = os.path.join(folder, "wall.json")
+    resume = os.path.isfile(os.path.join(folder, "config.json"))
+    if os.path.isfile(os.path.join(folder, "eval.json")) and os.path.isfile(wall_file):
+        log("done before, skipped")
+    else:
+        log(f"{job['about']} ({'resuming' if resume else f'{cfg.num_seeds} seeds'})")
+        before = json.load(open(wall_file))["wall_s"] if os.path.isfile(wall_file) else 0.0
+        t0 = time.perf_counter()
+        summary = runner.train(None if resume else cfg, None if resume else hyp, folder, seed=job["seed"], resume=resume,
+                               overwrite=not resume, progress=job["progress"], log=log, keep_checkpoints=1)
+        runner._atomic_write(wall_file, json.dumps({"wall_s": before + time.perf_counter() - t0}))
+        if summary.get("stopped"):
+            _stop["requested"] = True  # jobs already queued to this worker do not start
+            return done
+    with open(os.path.join(folder, "eval.json")) as f:
+        done["result"] = json.load(f)
+    with open(wall_file) as f:
+        done["result"]["wall_s"] = json.load(f)["wall_s"]
+    if job["analyse"]:
+        prev, dest = job["prev"], job["dest"]
+        if unchanged(prev, name, done["result"]) and name in prev.get("analyses", {}) and os.path.isdir(dest):
+            log("analysis kept from the earlier report")
+            done["analysis"] = prev["analyses"][name]
+        else:
+            from rsprior_jax.analysis import analyze_run
+
+            log("analysis")
+            done["analysis"] = analyze_run(folder, episodes=job["analysis_episodes"], out=dest, log=log)
+            shutil.copy(os.path.join(folder, "curves.png"), os.path.join(dest, "learning_curves.png"))
+    return done
+
+
+def _check_folders(runs, runs_dir, seed):
+    from rsprior_jax import runner
+
+    for name, (cfg, hyp, _) in runs.items():
         folder = os.path.join(runs_dir, name)
-        wall_file = os.path.join(folder, "wall.json")
-        resume = os.path.isfile(os.path.join(folder, "config.json"))
-        if resume and runner.load_config(folder) != (cfg, {k: float(v) for k, v in hyp.items()}, seed):
+        if os.path.isfile(os.path.join(folder, "config.json")) and \
+                runner.load_config(folder) != (cfg, {k: float(v) for k, v in hyp.items()}, seed):
             raise ValueError(f"run folder {folder!r} holds another config or seed than experiment {name!r}; "
                              "remove it or use another --runs-dir.")
-        if os.path.isfile(os.path.join(folder, "eval.json")) and os.path.isfile(wall_file):
-            log(f"[{i}/{len(runs)}] {name}: done before, skipped")
-        else:
-            log(f"[{i}/{len(runs)}] {name}: {about} ({'resuming' if resume else f'{cfg.num_seeds} seeds'})")
-            before = json.load(open(wall_file))["wall_s"] if os.path.isfile(wall_file) else 0.0
-            t0 = time.perf_counter()
-            summary = runner.train(None if resume else cfg, None if resume else hyp, folder, seed=seed, resume=resume,
-                                   overwrite=not resume, progress=progress, log=log, keep_checkpoints=1)
-            runner._atomic_write(wall_file, json.dumps({"wall_s": before + time.perf_counter() - t0}))
-            if summary.get("stopped"):
-                raise KeyboardInterrupt
-        with open(os.path.join(folder, "eval.json")) as f:
-            results[name] = json.load(f)
-        with open(wall_file) as f:
-            results[name]["wall_s"] = json.load(f)["wall_s"]
-    return results
+
+
+def _run_all(jobs_list, jobs, progress, log) -> tuple[dict, dict, dict]:
+    """Every job, ``jobs`` at a time (worker processes when more than one).
+
+    -> (results, analyses, failures {name: error}). A stop (SIGINT/SIGTERM) lets the chunks
+    and analyses in flight finish and starts no more jobs; ``_stop["requested"]`` then says so.
+    """
+    from tqdm import tqdm
+
+    results, analyses, failures = {}, {}, {}
+
+    def collect(done):
+        if done["result"] is None:  # stopped: no more jobs start
+            _stop["requested"] = True
+            return
+        results[done["name"]] = done["result"]
+        if done["analysis"] is not None:
+            analyses[done["name"]] = done["analysis"]
+
+    handlers = {s: signal.signal(s, _request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    _stop["requested"] = False
+    try:
+        if jobs == 1:
+            for job in jobs_list:
+                collect(run_experiment(job))
+            return results, analyses, failures
+        bar = tqdm(total=len(jobs_list), desc="experiments", unit="exp", disable=not progress, dynamic_ncols=True)
+        with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=_worker_start) as pool:
+            pending = {pool.submit(run_experiment, job): job["name"] for job in jobs_list}
+            forwarded = False
+            while pending:
+                ready, _ = cf.wait(pending, timeout=1.0, return_when=cf.FIRST_COMPLETED)
+                for future in ready:
+                    name = pending.pop(future)
+                    bar.update()
+                    if future.cancelled():
+                        continue
+                    try:
+                        collect(future.result())
+                    except Exception as e:  # the other experiments go on; the caller reports it
+                        failures[name] = f"{type(e).__name__}: {e}"
+                        log(f"{name}: failed: {failures[name]}")
+                if _stop["requested"] and not forwarded:
+                    # A stop asked of the driver alone reaches the workers too; queued jobs do not start.
+                    for future in pending:
+                        future.cancel()
+                    for child in mp.active_children():
+                        try:
+                            os.kill(child.pid, signal.SIGINT)
+                        except ProcessLookupError:
+                            pass
+                    forwarded = True
+        bar.close()
+        return results, analyses, failures
+    finally:
+        for s, h in handlers.items():
+            signal.signal(s, h)
 
 
 def _transfer(folder, out, log, n=32):
@@ -137,12 +250,6 @@ def _previous(out, args) -> dict:
     return prev if all(prev.get(k) == getattr(args, k) for k in keys) else {}
 
 
-def _unchanged(prev, name, results) -> bool:
-    """True if ``prev`` holds run ``name`` with the same evaluation as now (so its analysis still holds)."""
-    drop = lambda r: {k: v for k, v in r.items() if k != "wall_s"}
-    return name in prev.get("results", {}) and drop(prev["results"][name]) == drop(results[name])
-
-
 def _drop_checkpoints(args, overrides, log):
     """Delete the checkpoints of finished runs whose analysis (and transfer check) any study needs are in summary.json."""
     alias, runs = plan(list(C.STUDIES), args.preset, **overrides)
@@ -162,114 +269,6 @@ def _drop_checkpoints(args, overrides, log):
         log(f"{name}: checkpoints deleted (finished, analysed)")
 
 
-def _ms(values, digits=3):
-    values = [v for v in np.atleast_1d(values) if v == v]
-    return f"{np.mean(values):.{digits}f} +- {np.std(values):.{digits}f}" if values else "-"
-
-
-def write_report(out, studies, alias, runs, results, analyses, transfer, args, wall_s, prev=None):
-    from rsprior_jax import plots
-
-    fig_dir = os.path.join(out, "figures")
-    os.makedirs(fig_dir, exist_ok=True)
-    lines = ["# Reproduction report", "",
-             f"Preset `{args.preset}`, {args.seeds or 'preset'} seeds per experiment, base seed {args.seed}; "
-             f"device {_device()}; wall time of this call {wall_s:.0f} s (training, analysis and report; "
-             f"the experiments' training wall times sum to {sum(r['wall_s'] for r in results.values()):.0f} s). "
-             f"Success and crash are over each seed's last 100 training episodes (epsilon-greedy); "
-             f"'greedy' is the final evaluation; return AUC is the mean episode return over all training episodes; "
-             f"+- is the std over seeds.", "",
-             f"Studies: {', '.join(studies)} ({len(studies)} of {len(C.STUDIES)}; the others: "
-             f"{', '.join(s for s in C.STUDIES if s not in studies) or 'none'}).", ""]
-    for study in studies:
-        names = C.STUDIES[study]
-        lines += [f"## {study}", "", "| experiment | about | success | crash | return AUC | greedy success | greedy crash | wall s |",
-                  "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
-        for name in names:
-            r = results[alias[name]]
-            lines.append(f"| {name}{'' if alias[name] == name else f' (= {alias[name]})'} | {C.EXPERIMENTS[name]['about']} | "
-                         f"{_ms(r['last_success'])} | {_ms(r['last_crash'])} | {_ms(r['return_auc'], 1)} | "
-                         f"{_ms(r['eval_success'])} | {_ms(r['eval_crash'])} | {r['wall_s']:.0f} |")
-        curves = {name: os.path.join(args.runs_dir, alias[name], "episodes.csv") for name in names}
-        png = f"{study}_curves.png"
-        plots.compare_curves(curves, os.path.join(fig_dir, png), title=study)
-        lines += ["", f"![{study} learning curves](figures/{png})", ""]
-        if study == "state_dim":
-            dims = [C.experiment(n, args.preset)[0].state_dim for n in names]
-            crash = [results[alias[n]]["last_crash"] for n in names]
-            plots.errorbar_plot(dims, [np.mean(c) for c in crash], [np.std(c) for c in crash],
-                                os.path.join(fig_dir, "crash_vs_state_dim.png"), "state dimension n",
-                                "crash ratio (last 100 episodes)", "crash ratio vs n", log_x=True)
-            lines += ["![crash ratio vs n](figures/crash_vs_state_dim.png)", ""]
-        shown = [n for n in names if alias[n] in analyses]
-        if shown and study in ANALYSED:
-            lines += ["| experiment | PCA components | GTC mean | KNN-MSE | strongest correlations of the kept PCs |",
-                      "| --- | ---: | ---: | ---: | --- |"]
-            for name in shown:
-                a = analyses[alias[name]]
-                lines.append(f"| {name} | {a['n_components']} | {a['gtc_mean']:.3f} | {a['knn_mse']:.4f} | {_corr_text(a)} |")
-            lines.append("")
-            for name in shown:
-                rel = os.path.join("analysis", alias[name])
-                figs = sorted(f for f in os.listdir(os.path.join(out, rel)) if f.endswith(".png"))
-                lines.append(f"{name}: " + ", ".join(f"[{f}]({rel}/{f})" for f in figs))
-            lines.append("")
-        if study == "robustness":
-            for name in names:
-                rob = analyses.get(alias[name], {}).get("robustness")
-                if rob:
-                    counts = ("tested", "running_when_lights_on")  # episodes per seed, not shares
-                    defs = rob.get("definitions", {})
-                    lines += [f"Lights off mid-episode ({name}, greedy rollouts): dark from {rob.get('dark_start_s', 0):.1f} s "
-                              f"for {rob.get('dark_seconds', 0):.1f} s; mean +- std over seeds.", "",
-                              "| quantity | value | meaning |", "| --- | ---: | --- |"]
-                    for k, v in rob.items():
-                        if k.endswith("_mean"):
-                            q, d = k.removesuffix("_mean"), (1 if k.removesuffix("_mean") in counts else 3)
-                            lines.append(f"| {q.replace('_', ' ')} | {v:.{d}f} +- {rob.get(q + '_std', 0):.{d}f} | {defs.get(q, '')} |")
-                    lines += ["", f"![trajectories](analysis/{alias[name]}/robustness.png)", ""]
-        if study == "transfer" and transfer:
-            lines += [f"Exported `{transfer['file']}` ({transfer['bytes']} bytes) from {transfer['env']}: "
-                      f"`policy.load(...).act(image, scan)` agrees with the trainer's greedy action on "
-                      f"{transfer['agree']}/{transfer['observations']} observations; {transfer['act_latency_ms']:.2f} ms per call.", ""]
-    lines += ["## Configs", "", "Each experiment's static config and hyperparameters: `configs/NAME.json`.", ""]
-    cfg_dir = os.path.join(out, "configs")
-    os.makedirs(cfg_dir, exist_ok=True)
-    from rsprior_jax.runner import _atomic_write
-
-    for name, (cfg, hyp, about) in runs.items():
-        _atomic_write(os.path.join(cfg_dir, f"{name}.json"), json.dumps(
-            {"about": about, "config": dataclasses.asdict(cfg), "hypers": {k: float(v) for k, v in hyp.items()}},
-            indent=2, default=str))
-    _atomic_write(os.path.join(out, "REPORT.md"), "\n".join(lines) + "\n")
-    # Earlier sittings' entries are kept, less those of runs that have changed since.
-    prev = prev or {}
-    still = lambda name: name not in results or _unchanged(prev, name, results)
-    kept = {k: v for k, v in prev.get("analyses", {}).items() if still(k)}
-    old = prev.get("transfer") or {}
-    old_transfer = old if old.get("run") and still(old["run"]) else None  # one without its run's name is not kept
-    _atomic_write(os.path.join(out, "summary.json"), json.dumps(
-        {"results": {**prev.get("results", {}), **results}, "analyses": {**kept, **analyses},
-         "transfer": transfer or old_transfer, "alias": {**prev.get("alias", {}), **alias}, "wall_s": wall_s,
-         "device": _device(), "preset": args.preset, "seed": args.seed, "seeds": args.seeds, "episodes": args.episodes,
-         "analysis_episodes": args.analysis_episodes},
-        indent=2, default=float))
-
-
-def _corr_text(a, top=2):
-    parts = []
-    for pc, row in list(a.get("correlations", {}).items())[:max(1, a["n_components"])]:
-        best = sorted(row.items(), key=lambda kv: -abs(kv[1]))[:top]
-        parts.append(f"{pc}: " + ", ".join(f"{k} {v:+.2f}" for k, v in best))
-    return "; ".join(parts)
-
-
-def _device():
-    import jax
-    d = jax.devices()[0]
-    return f"{jax.device_count()} x {d.device_kind} ({d.platform}), jax {jax.__version__}"
-
-
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m rsprior_jax.reproduce", description=__doc__.splitlines()[0])
     p.add_argument("--preset", default="default", help="config preset of every experiment: default (GPU) or tiny (CPU)")
@@ -280,57 +279,75 @@ def main(argv=None):
     p.add_argument("--out", default="reports", help="report folder (default reports)")
     p.add_argument("--runs-dir", default=os.path.join("runs", "reproduce"), help="run folders (default runs/reproduce)")
     p.add_argument("--analysis-episodes", type=int, default=32, help="greedy episodes per seed for the analysis")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="experiments trained and analysed at a time, each in its own process (default 1; on one GPU "
+                        "several overlap their compiles, host work and small kernels)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     p.add_argument("--drop-checkpoints", action="store_true",
                    help="after the report, delete the checkpoints of finished runs that no study needs any more "
                         "(their analysis and transfer check are in summary.json), for carrying the run folders")
     args = p.parse_args(argv)
+    if args.jobs < 1:
+        print(f"error: --jobs {args.jobs} is invalid; it must be an integer >= 1.", file=sys.stderr)
+        return 2
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    if args.jobs > 1:
+        # Set before any JAX backend starts (the workers inherit it): processes sharing a GPU
+        # must not each reserve most of its memory.
+        os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     log = lambda msg: print(msg, flush=True)
     try:
         from rsprior_jax import enable_compile_cache
         enable_compile_cache()
-        from rsprior_jax.analysis import analyze_run
 
         studies = [s.strip() for s in args.studies.split(",") if s.strip()]
         overrides = {k: v for k, v in (("num_seeds", args.seeds), ("episodes", args.episodes)) if v is not None}
         alias, runs = plan(studies, args.preset, **overrides)
+        _check_folders(runs, args.runs_dir, args.seed)
         os.makedirs(args.out, exist_ok=True)
         t0 = time.perf_counter()
-        results = _train_all(runs, args.runs_dir, args.seed, not args.no_progress, log)
         prev = _previous(args.out, args)
-        analyses = {}
-        wanted = sorted({alias[n] for s in studies if s in ANALYSED for n in C.STUDIES[s]})
-        for name in wanted:
-            dest = os.path.join(args.out, "analysis", name)
-            if _unchanged(prev, name, results) and name in prev.get("analyses", {}) and os.path.isdir(dest):
-                log(f"analysis of {name}: kept from the earlier report")
-                analyses[name] = prev["analyses"][name]
-                continue
-            log(f"analysis of {name}")
-            analyses[name] = analyze_run(os.path.join(args.runs_dir, name), episodes=args.analysis_episodes, out=dest,
-                                         log=log)
-            shutil.copy(os.path.join(args.runs_dir, name, "curves.png"), os.path.join(dest, "learning_curves.png"))
+        analysed = {alias[n] for s in studies if s in ANALYSED for n in C.STUDIES[s]}
+        order = sorted(runs, key=lambda name: name not in _LONGEST_FIRST) if args.jobs > 1 else list(runs)
+        jobs_list = [{"name": name, "config": runs[name][0], "hypers": runs[name][1], "about": runs[name][2],
+                      "folder": os.path.join(args.runs_dir, name), "seed": args.seed,
+                      "progress": not args.no_progress and args.jobs == 1, "label": f"[{i}/{len(runs)}] {name}: ",
+                      "analyse": name in analysed, "dest": os.path.join(args.out, "analysis", name),
+                      "analysis_episodes": args.analysis_episodes, "prev": prev}
+                     for i, name in enumerate(order, 1)]
+        results, analyses, failures = _run_all(jobs_list, args.jobs, not args.no_progress, log)
+        finished = len(results) == len(runs)
         transfer = None
-        if "transfer" in studies:
+        if finished and "transfer" in studies:
             name = alias[C.STUDIES["transfer"][0]]
             kept = prev.get("transfer") or {}
-            if kept.get("run") == name and _unchanged(prev, name, results) and os.path.isfile(os.path.join(args.out, kept["file"])):
+            if kept.get("run") == name and unchanged(prev, name, results[name]) and \
+                    os.path.isfile(os.path.join(args.out, kept["file"])):
                 log(f"transfer check of {name}: kept from the earlier report")
                 transfer = kept
             else:
                 transfer = {**_transfer(os.path.join(args.runs_dir, name), args.out, log), "run": name}
-        write_report(args.out, studies, alias, runs, results, analyses, transfer, args, time.perf_counter() - t0, prev)
-        log(f"report: {os.path.join(args.out, 'REPORT.md')} ({time.perf_counter() - t0:.0f} s)")
+        sitting = {"studies": studies, "jobs": args.jobs, "finished": finished, "device": device_name(),
+                   "wall_s": time.perf_counter() - t0}
+        # What this call finished is recorded even when it stopped early, so the next call keeps it.
+        sittings = write_summary(args.out, results, analyses, transfer, alias, args, sitting, prev)
+        if finished:
+            write_report(args.out, studies, alias, runs, results, analyses, transfer, args, sittings)
+            log(f"report: {os.path.join(args.out, 'REPORT.md')} ({time.perf_counter() - t0:.0f} s)")
         if args.drop_checkpoints:
             _drop_checkpoints(args, overrides, log)
+        if failures:
+            print(f"error: {len(failures)} experiment(s) failed: "
+                  + "; ".join(f"{k}: {v}" for k, v in failures.items()), file=sys.stderr)
+            return 1
+        if not finished:
+            print(f"interrupted after {len(results)}/{len(runs)} experiments (recorded in "
+                  f"{os.path.join(args.out, 'summary.json')}); rerun the same command to continue "
+                  f"(finished runs are kept in {args.runs_dir}).")
         return 0
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"interrupted; rerun the same command to continue (finished runs are kept in {args.runs_dir}).")
-        return 0
 
 
 if __name__ == "__main__":

@@ -1,7 +1,13 @@
-"""The reproduction pipeline: the plan of every study, and a tiny end-to-end run that resumes."""
+"""The reproduction pipeline: the plan of every study, a tiny end-to-end run in worker processes
+that resumes and agrees with one made in the driver, and a stop of several experiments at once."""
 
 import json
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -23,7 +29,7 @@ def test_tiny_reproduction_writes_the_report_and_skips_done_runs(tmp_path, capsy
     args = ["--preset", "tiny", "--seeds", "2", "--episodes", "8", "--studies", "priors,robustness,transfer",
             "--out", str(tmp_path / "reports"), "--runs-dir", str(tmp_path / "runs"), "--analysis-episodes", "3",
             "--no-progress"]
-    assert reproduce.main(args) == 0
+    assert reproduce.main(args + ["--jobs", "2"]) == 0
     out = tmp_path / "reports"
     report = (out / "REPORT.md").read_text()
     for section in ("## priors", "## robustness", "## transfer", "priors_action", "Lights off mid-episode"):
@@ -62,3 +68,43 @@ def test_tiny_reproduction_writes_the_report_and_skips_done_runs(tmp_path, capsy
     again = json.loads((out / "summary.json").read_text())
     assert again["analyses"] == summary["analyses"] and again["transfer"] == summary["transfer"]
     assert "## transfer" in (out / "REPORT.md").read_text()
+
+    # A run trained again in the driver (one job at a time) equals the one from a worker process,
+    # so its analysis is kept.
+    shutil.rmtree(runs / "priors_action")
+    assert reproduce.main(only_priors) == 0
+    log = capsys.readouterr().out
+    assert "priors_action: original priors" in log and log.count("kept from the earlier report") == 2
+    retrained = json.loads((out / "summary.json").read_text())["results"]["priors_action"]
+    drop = lambda r: {k: v for k, v in r.items() if k != "wall_s"}
+    assert drop(retrained) == drop(summary["results"]["priors_action"])
+    assert json.loads((out / "summary.json").read_text())["sittings"][0]["jobs"] == 2
+
+
+def test_bad_jobs_is_one_sentence(tmp_path, capsys):
+    assert reproduce.main(["--preset", "tiny", "--jobs", "0", "--out", str(tmp_path)]) == 2
+    assert "--jobs 0 is invalid" in capsys.readouterr().err
+
+
+def test_sigint_stops_every_experiment_in_flight_and_records_it(tmp_path):
+    """SIGINT to the driver alone: both workers checkpoint their runs and the driver writes summary.json."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    runs, out = tmp_path / "runs", tmp_path / "reports"
+    cmd = [sys.executable, "-m", "rsprior_jax.reproduce", "--preset", "tiny", "--seeds", "1", "--episodes", "400",
+           "--studies", "priors", "--jobs", "2", "--runs-dir", str(runs), "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    metrics = [runs / name / "metrics.csv" for name in ("priors_reward", "priors_action")]
+    deadline = time.time() + 400
+    while not all(m.exists() for m in metrics) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.5)
+    assert all(m.exists() for m in metrics), proc.communicate()[1][-2000:]
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr[-2000:]
+    assert "interrupted after 0/2 experiments" in stdout
+    for name in ("priors_reward", "priors_action"):
+        assert [d for d in os.listdir(runs / name / "checkpoints") if d.isdigit()], f"{name}: no checkpoint on SIGINT"
+        assert not (runs / name / "eval.json").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["results"] == {} and summary["sittings"][-1]["finished"] is False
+    assert not (out / "REPORT.md").exists()
