@@ -43,7 +43,9 @@ class PatchConv(nn.Module):
             padding = "VALID"
         spatial = "DHW"[-len(window):]
         dims = (f"N{spatial}C", f"OI{spatial}", f"N{spatial}C")
-        patches = jax.lax.conv_general_dilated_patches(x, window, tuple(self.strides), padding, dimension_numbers=dims)
+        # HIGHEST: the patches are exact copies of the inputs (a TF32 extraction would round them).
+        patches = jax.lax.conv_general_dilated_patches(x, window, tuple(self.strides), padding, dimension_numbers=dims,
+                                                       precision=jax.lax.Precision.HIGHEST)
         return patches @ jnp.moveaxis(kernel, -2, 0).reshape(-1, self.features) + bias  # patches: channel-major
 
 

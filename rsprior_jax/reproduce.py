@@ -116,7 +116,8 @@ def run_experiment(job: dict) -> dict:
         before = json.load(open(wall_file))["wall_s"] if os.path.isfile(wall_file) else 0.0
         t0 = time.perf_counter()
         summary = runner.train(None if resume else cfg, None if resume else hyp, folder, seed=job["seed"], resume=resume,
-                               overwrite=not resume, progress=job["progress"], log=log, keep_checkpoints=1)
+                               overwrite=not resume, progress=job["progress"], log=log, keep_checkpoints=1,
+                               should_stop=lambda: _stop["requested"])
         runner._atomic_write(wall_file, json.dumps({"wall_s": before + time.perf_counter() - t0}))
         if summary.get("stopped"):
             _stop["requested"] = True  # jobs already queued to this worker do not start

@@ -146,10 +146,12 @@ def init_args(config, hypers: dict, seed: int) -> tuple:
 
 def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int = 0, resume: bool = False,
           overwrite: bool = False, progress: bool = True, checkpoint_every_s: float = 120.0, max_chunks: int | None = None,
-          log=print, keep_checkpoints: int = 2) -> dict:
+          log=print, keep_checkpoints: int = 2, should_stop=None) -> dict:
     """Train ``config.num_seeds`` runs into folder `out`; returns the final summary.
 
-    ``max_chunks`` stops early (after saving a checkpoint), as an interruption would.
+    ``max_chunks`` stops early (after saving a checkpoint), as an interruption would; so does
+    ``should_stop()`` returning True after a chunk (a caller's own stop request, e.g. a signal
+    that came before this function took over SIGINT/SIGTERM).
     ``keep_checkpoints`` is how many checkpoints stay on disk (each holds the replay).
     """
     import orbax.checkpoint as ocp
@@ -227,6 +229,8 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
             if time.perf_counter() - last_save > checkpoint_every_s:
                 save(chunk)
                 last_save = time.perf_counter()
+            if should_stop is not None and should_stop():
+                stop["signal"] = stop["signal"] or "request"
             if stop["signal"] is not None or (max_chunks is not None and chunk >= max_chunks):
                 stopped = stop["signal"] or "max_chunks"
                 save(chunk)
@@ -239,7 +243,8 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
 
     _atomic_write(os.path.join(out, "episodes.csv"), _csv_text(("seed", "episode", *LOG_FIELDS), _episodes_table(runs)))
     if stopped is not None:
-        log(f"stopped at chunk {chunk} ({'signal ' + str(stopped) if stopped != 'max_chunks' else 'chunk limit'}); "
+        why = {"max_chunks": "chunk limit", "request": "stop request"}.get(stopped, f"signal {stopped}")
+        log(f"stopped at chunk {chunk} ({why}); "
             f"continue with --resume {out}")
         return {"stopped": True, "chunk": chunk}
     save(chunk)

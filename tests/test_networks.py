@@ -1,4 +1,7 @@
-"""The State-Net's two convolution implementations: the same parameters, outputs and gradients."""
+"""The State-Net's two convolution implementations: the same parameters, outputs and gradients.
+
+The comparisons run at full float32 matmul precision: on a GPU the default may be TF32, whose
+rounding differs between a convolution and a matmul of the same numbers (about 1e-3)."""
 
 import jax
 import jax.numpy as jnp
@@ -13,6 +16,12 @@ def _inputs(B=3, H=12, W=16, beams=40):
     camera = jax.random.randint(k1, (B, H, W, 3), 0, 256).astype(jnp.uint8)
     lidar = jax.random.uniform(k2, (B, beams), minval=0.1, maxval=3.5)
     return camera, lidar
+
+
+@pytest.fixture(autouse=True)
+def _full_precision():
+    with jax.default_matmul_precision("highest"):
+        yield
 
 
 @pytest.mark.parametrize("modality", ["camera+lidar", "camera", "lidar"])

@@ -66,3 +66,13 @@ def test_checkpoint_on_every_chunk_and_rerun_of_a_finished_run(tmp_path):
     first = runner.train(cfg, C.hypers(), out, progress=False, checkpoint_every_s=0.0)
     again = runner.train(None, None, out, resume=True, progress=False, checkpoint_every_s=0.0)
     assert first["episodes"] == again["episodes"] == [4]
+
+
+def test_a_callers_stop_request_stops_after_a_chunk_with_a_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    lines = []
+    summary = runner.train(C.preset("tiny", episodes=400, num_seeds=1), C.hypers(), str(out), progress=False,
+                           log=lines.append, should_stop=lambda: True)
+    assert summary == {"stopped": True, "chunk": 1}
+    assert any("stopped at chunk 1 (stop request)" in line for line in lines)
+    assert [d for d in os.listdir(out / "checkpoints") if d.isdigit()] == ["1"]
