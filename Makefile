@@ -27,6 +27,7 @@ OUT ?=
 sweep:
 	$(PY) -m rsprior_jax.sweep --env $(ENV) --preset $(PRESET) --grid '$(GRID)' --seeds $(or $(SEEDS),3) --out $(or $(OUT),runs/sweep-$(ENV)-$(PRESET))
 
-# make reproduce [PRESET=tiny] [ARGS='--seeds 2 --studies priors,transfer']
+# make reproduce [PRESET=tiny] [JOBS=6] [ARGS='--seeds 2 --studies priors,transfer']
+JOBS ?= 1
 reproduce:
-	$(PY) -m rsprior_jax.reproduce --preset $(PRESET) $(ARGS)
+	$(PY) -m rsprior_jax.reproduce --preset $(PRESET) --jobs $(JOBS) $(ARGS)

@@ -15,9 +15,10 @@ each experiment's config (``reproduce_report``).
 
 ``--jobs N`` trains and analyses N experiments at a time, each in a worker process of its own
 (``run_experiment``): on one GPU the latency-bound runs overlap their compiles, host work
-and small kernels. SIGINT/SIGTERM (to the driver or to all) lets the chunks and analyses in
-flight finish, checkpoints the interrupted runs, starts nothing more and records what
-finished in ``summary.json``; a failed experiment does not stop the others (exit code 1).
+and small kernels. SIGINT/SIGTERM (to the driver or to its whole process group) lets the
+chunks and analyses in flight finish, checkpoints the interrupted runs, starts nothing more
+and records what finished in ``summary.json`` (a second signal quits at once). A failed
+experiment does not stop the others; the call then exits with 1 and a rerun retries it.
 
 The reproduction can be made in several sittings (e.g. one study group per device call):
 a finished run needs only its small files (``eval.json``, ``wall.json``, ``episodes.csv``;
@@ -39,6 +40,7 @@ import shutil
 import signal
 import sys
 import time
+import traceback
 
 import numpy as np
 
@@ -76,17 +78,26 @@ def plan(studies, preset, **overrides) -> tuple[dict, dict]:
 # preset: 104 s and 66 s against about 40 s), so with several experiments at a time they start first.
 _LONGEST_FIRST = ("end_to_end", "autoencoder")
 
-_stop = {"requested": False}
+# The stop request of this process; in the workers also the driver's (a shared Event).
+_stop = {"requested": False, "event": None, "driver": False}
+
+
+def _stopping() -> bool:
+    return _stop["requested"] or (_stop["event"] is not None and _stop["event"].is_set())
 
 
 def _request_stop(signum, _frame):
+    if _stop["driver"] and _stop["requested"]:
+        raise KeyboardInterrupt  # a second signal to the driver quits at once
     _stop["requested"] = True
 
 
-def _worker_start():
-    """Each worker process: SIGINT/SIGTERM ask it to stop after the chunk or analysis in flight; the XLA cache on."""
+def _worker_start(event):
+    """Each worker process: the driver's stop Event; SIGINT/SIGTERM ask it to stop after the chunk
+    or analysis in flight (until here they were ignored, from the driver); the XLA cache on."""
     from rsprior_jax import enable_compile_cache
 
+    _stop["event"] = event
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, _request_stop)
     enable_compile_cache()
@@ -97,15 +108,16 @@ def run_experiment(job: dict) -> dict:
 
     ``job``: name, config, hypers, about, folder, seed, progress, label, analyse (bool),
     dest (the analysis folder), analysis_episodes, prev (the earlier summary). Returns
-    {"name", "result": eval.json plus wall_s, or None when stopped, "analysis": dict or None}.
+    {"name", "result": eval.json plus wall_s, or None when stopped, "analysis": dict or None
+    (None also when a stop came before it), "worked": whether it trained or analysed}.
     Runs in a worker process or, with one job at a time, in the driver.
     """
     from rsprior_jax import runner
 
     name, folder, cfg, hyp = job["name"], job["folder"], job["config"], job["hypers"]
     log = lambda msg: print(f"{job['label']}{msg}", flush=True)
-    done = {"name": name, "result": None, "analysis": None}
-    if _stop["requested"]:
+    done = {"name": name, "result": None, "analysis": None, "worked": False}
+    if _stopping():
         return done
     wall_file = os.path.join(folder, "wall.json")
     resume = os.path.isfile(os.path.join(folder, "config.json"))
@@ -113,11 +125,12 @@ def run_experiment(job: dict) -> dict:
         log("done before, skipped")
     else:
         log(f"{job['about']} ({'resuming' if resume else f'{cfg.num_seeds} seeds'})")
+        done["worked"] = True
         before = json.load(open(wall_file))["wall_s"] if os.path.isfile(wall_file) else 0.0
         t0 = time.perf_counter()
         summary = runner.train(None if resume else cfg, None if resume else hyp, folder, seed=job["seed"], resume=resume,
                                overwrite=not resume, progress=job["progress"], log=log, keep_checkpoints=1,
-                               should_stop=lambda: _stop["requested"])
+                               should_stop=_stopping)
         runner._atomic_write(wall_file, json.dumps({"wall_s": before + time.perf_counter() - t0}))
         if summary.get("stopped"):
             _stop["requested"] = True  # jobs already queued to this worker do not start
@@ -131,10 +144,11 @@ def run_experiment(job: dict) -> dict:
         if unchanged(prev, name, done["result"]) and name in prev.get("analyses", {}) and os.path.isdir(dest):
             log("analysis kept from the earlier report")
             done["analysis"] = prev["analyses"][name]
-        else:
+        elif not _stopping():
             from rsprior_jax.analysis import analyze_run
 
             log("analysis")
+            done["worked"] = True
             done["analysis"] = analyze_run(folder, episodes=job["analysis_episodes"], out=dest, log=log)
             shutil.copy(os.path.join(folder, "curves.png"), os.path.join(dest, "learning_curves.png"))
     return done
@@ -151,17 +165,19 @@ def _check_folders(runs, runs_dir, seed):
                              "remove it or use another --runs-dir.")
 
 
-def _run_all(jobs_list, jobs, progress, log) -> tuple[dict, dict, dict]:
+def _run_all(jobs_list, jobs, progress, log) -> tuple[dict, dict, dict, bool]:
     """Every job, ``jobs`` at a time (worker processes when more than one).
 
-    -> (results, analyses, failures {name: error}). A stop (SIGINT/SIGTERM) lets the chunks
-    and analyses in flight finish and starts no more jobs; ``_stop["requested"]`` then says so.
+    -> (results, analyses, failures {name: error}, whether any job trained or analysed). A
+    failed job does not stop the others. A stop (``_stopping()``) lets the chunks and analyses
+    in flight finish and starts no more jobs.
     """
     from tqdm import tqdm
 
-    results, analyses, failures = {}, {}, {}
+    results, analyses, failures, worked = {}, {}, {}, []
 
     def collect(done):
+        worked.append(done["worked"])
         if done["result"] is None:  # stopped: no more jobs start
             _stop["requested"] = True
             return
@@ -169,44 +185,48 @@ def _run_all(jobs_list, jobs, progress, log) -> tuple[dict, dict, dict]:
         if done["analysis"] is not None:
             analyses[done["name"]] = done["analysis"]
 
-    handlers = {s: signal.signal(s, _request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    _stop["requested"] = False
-    try:
-        if jobs == 1:
-            for job in jobs_list:
+    def failed(name, error, trace):
+        failures[name] = f"{type(error).__name__}: {error}"
+        print(f"{name}: failed: {failures[name]}\n{trace}", file=sys.stderr, flush=True)
+
+    if jobs == 1:
+        for job in jobs_list:
+            try:
                 collect(run_experiment(job))
-            return results, analyses, failures
-        bar = tqdm(total=len(jobs_list), desc="experiments", unit="exp", disable=not progress, dynamic_ncols=True)
-        with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=_worker_start) as pool:
-            pending = {pool.submit(run_experiment, job): job["name"] for job in jobs_list}
-            forwarded = False
-            while pending:
-                ready, _ = cf.wait(pending, timeout=1.0, return_when=cf.FIRST_COMPLETED)
-                for future in ready:
-                    name = pending.pop(future)
-                    bar.update()
-                    if future.cancelled():
-                        continue
-                    try:
-                        collect(future.result())
-                    except Exception as e:  # the other experiments go on; the caller reports it
-                        failures[name] = f"{type(e).__name__}: {e}"
-                        log(f"{name}: failed: {failures[name]}")
-                if _stop["requested"] and not forwarded:
-                    # A stop asked of the driver alone reaches the workers too; queued jobs do not start.
-                    for future in pending:
-                        future.cancel()
-                    for child in mp.active_children():
-                        try:
-                            os.kill(child.pid, signal.SIGINT)
-                        except ProcessLookupError:
-                            pass
-                    forwarded = True
-        bar.close()
-        return results, analyses, failures
+            except Exception as e:
+                failed(job["name"], e, traceback.format_exc())
+        return results, analyses, failures, any(worked)
+    bar = tqdm(total=len(jobs_list), desc="experiments", unit="exp", disable=not progress, dynamic_ncols=True)
+    ctx = mp.get_context("spawn")
+    event = ctx.Event()
+    # The workers start with SIGINT/SIGTERM ignored (inherited), so that a signal while they
+    # boot cannot kill one and break the pool; each then installs its own handler. All of
+    # them start during the submits.
+    handlers = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        pool = cf.ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_start, initargs=(event,))
+        pending = {pool.submit(run_experiment, job): job["name"] for job in jobs_list}
     finally:
         for s, h in handlers.items():
             signal.signal(s, h)
+    with pool:
+        while pending:
+            ready, _ = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
+            for future in ready:
+                name = pending.pop(future)
+                bar.update()
+                if future.cancelled():
+                    continue
+                try:
+                    collect(future.result())
+                except Exception as e:  # the remote traceback is the exception's cause
+                    failed(name, e, str(e.__cause__ or ""))
+            if _stopping() and not event.is_set():
+                event.set()  # reaches every worker: chunks and analyses in flight finish, queued jobs do not start
+                for future in pending:
+                    future.cancel()
+    bar.close()
+    return results, analyses, failures, any(worked)
 
 
 def _transfer(folder, out, log, n=32):
@@ -263,6 +283,10 @@ def _drop_checkpoints(args, overrides, log):
         ckpt = os.path.join(folder, "checkpoints")
         if not os.path.isdir(ckpt) or not os.path.isfile(os.path.join(folder, "eval.json")):
             continue
+        with open(os.path.join(folder, "eval.json")) as f:
+            current = json.load(f)
+        if not unchanged(summary, name, current):  # recorded for an earlier version of the run
+            continue
         if (name in analysed and name not in summary["analyses"]) or \
                 (name == transfer_run and (summary.get("transfer") or {}).get("run") != name):
             continue
@@ -297,58 +321,78 @@ def main(argv=None):
         # must not each reserve most of its memory.
         os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     log = lambda msg: print(msg, flush=True)
+    # One stop request for the whole call: the work in flight finishes and what finished is
+    # recorded; a second signal quits at once.
+    _stop.update(requested=False, driver=True)
+    handlers = {s: signal.signal(s, _request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        from rsprior_jax import enable_compile_cache
-        enable_compile_cache()
-
-        studies = [s.strip() for s in args.studies.split(",") if s.strip()]
-        overrides = {k: v for k, v in (("num_seeds", args.seeds), ("episodes", args.episodes)) if v is not None}
-        alias, runs = plan(studies, args.preset, **overrides)
-        _check_folders(runs, args.runs_dir, args.seed)
-        os.makedirs(args.out, exist_ok=True)
-        t0 = time.perf_counter()
-        prev = _previous(args.out, args)
-        analysed = {alias[n] for s in studies if s in ANALYSED for n in C.STUDIES[s]}
-        order = sorted(runs, key=lambda name: name not in _LONGEST_FIRST) if args.jobs > 1 else list(runs)
-        jobs_list = [{"name": name, "config": runs[name][0], "hypers": runs[name][1], "about": runs[name][2],
-                      "folder": os.path.join(args.runs_dir, name), "seed": args.seed,
-                      "progress": not args.no_progress and args.jobs == 1, "label": f"[{i}/{len(runs)}] {name}: ",
-                      "analyse": name in analysed, "dest": os.path.join(args.out, "analysis", name),
-                      "analysis_episodes": args.analysis_episodes, "prev": prev}
-                     for i, name in enumerate(order, 1)]
-        results, analyses, failures = _run_all(jobs_list, args.jobs, not args.no_progress, log)
-        finished = len(results) == len(runs)
-        transfer = None
-        if finished and "transfer" in studies:
-            name = alias[C.STUDIES["transfer"][0]]
-            kept = prev.get("transfer") or {}
-            if kept.get("run") == name and unchanged(prev, name, results[name]) and \
-                    os.path.isfile(os.path.join(args.out, kept["file"])):
-                log(f"transfer check of {name}: kept from the earlier report")
-                transfer = kept
-            else:
-                transfer = {**_transfer(os.path.join(args.runs_dir, name), args.out, log), "run": name}
-        sitting = {"studies": studies, "jobs": args.jobs, "finished": finished, "device": device_name(),
-                   "wall_s": time.perf_counter() - t0}
-        # What this call finished is recorded even when it stopped early, so the next call keeps it.
-        sittings = write_summary(args.out, results, analyses, transfer, alias, args, sitting, prev)
-        if finished:
-            write_report(args.out, studies, alias, runs, results, analyses, transfer, args, sittings)
-            log(f"report: {os.path.join(args.out, 'REPORT.md')} ({time.perf_counter() - t0:.0f} s)")
-        if args.drop_checkpoints:
-            _drop_checkpoints(args, overrides, log)
-        if failures:
-            print(f"error: {len(failures)} experiment(s) failed: "
-                  + "; ".join(f"{k}: {v}" for k, v in failures.items()), file=sys.stderr)
-            return 1
-        if not finished:
-            print(f"interrupted after {len(results)}/{len(runs)} experiments (recorded in "
-                  f"{os.path.join(args.out, 'summary.json')}); rerun the same command to continue "
-                  f"(finished runs are kept in {args.runs_dir}).")
-        return 0
+        return _reproduce(args, log)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"stopped at once; rerun the same command to continue (finished runs are kept in {args.runs_dir}).")
+        return 130
+    finally:
+        for s, h in handlers.items():
+            signal.signal(s, h)
+        _stop["driver"] = False
+
+
+def _reproduce(args, log) -> int:
+    from rsprior_jax import enable_compile_cache
+    enable_compile_cache()
+
+    studies = [s.strip() for s in args.studies.split(",") if s.strip()]
+    overrides = {k: v for k, v in (("num_seeds", args.seeds), ("episodes", args.episodes)) if v is not None}
+    alias, runs = plan(studies, args.preset, **overrides)
+    _check_folders(runs, args.runs_dir, args.seed)
+    os.makedirs(args.out, exist_ok=True)
+    t0 = time.perf_counter()
+    prev = _previous(args.out, args)
+    analysed = {alias[n] for s in studies if s in ANALYSED for n in C.STUDIES[s]}
+    order = sorted(runs, key=lambda name: name not in _LONGEST_FIRST) if args.jobs > 1 else list(runs)
+    jobs_list = [{"name": name, "config": runs[name][0], "hypers": runs[name][1], "about": runs[name][2],
+                  "folder": os.path.join(args.runs_dir, name), "seed": args.seed,
+                  "progress": not args.no_progress and args.jobs == 1, "label": f"[{i}/{len(runs)}] {name}: ",
+                  "analyse": name in analysed, "dest": os.path.join(args.out, "analysis", name),
+                  "analysis_episodes": args.analysis_episodes, "prev": prev}
+                 for i, name in enumerate(order, 1)]
+    results, analyses, failures, worked = _run_all(jobs_list, args.jobs, not args.no_progress, log)
+    complete = len(results) == len(runs) and analysed <= set(analyses)
+    sitting = {"studies": studies, "jobs": args.jobs, "finished": False, "worked": worked, "device": device_name(),
+               "wall_s": time.perf_counter() - t0}
+    # What this call finished is recorded at once, before the transfer check, so that a stop
+    # from here on loses nothing of it.
+    write_summary(args.out, results, analyses, None, alias, args, sitting, prev)
+    transfer = None
+    if complete and "transfer" in studies and not _stopping():
+        name = alias[C.STUDIES["transfer"][0]]
+        kept = prev.get("transfer") or {}
+        if kept.get("run") == name and unchanged(prev, name, results[name]) and \
+                os.path.isfile(os.path.join(args.out, kept["file"])):
+            log(f"transfer check of {name}: kept from the earlier report")
+            transfer = kept
+        else:
+            transfer = {**_transfer(os.path.join(args.runs_dir, name), args.out, log), "run": name}
+            sitting["worked"] = True
+    complete = complete and ("transfer" not in studies or transfer is not None)
+    sitting.update(finished=complete, wall_s=time.perf_counter() - t0)
+    sittings = write_summary(args.out, results, analyses, transfer, alias, args, sitting, prev)
+    if complete:
+        write_report(args.out, studies, alias, runs, results, analyses, transfer, args, sittings)
+        log(f"report: {os.path.join(args.out, 'REPORT.md')} ({time.perf_counter() - t0:.0f} s)")
+    if args.drop_checkpoints:
+        _drop_checkpoints(args, overrides, log)
+    if not complete and not failures:
+        print(f"interrupted with {len(results)}/{len(runs)} experiments done (recorded in "
+              f"{os.path.join(args.out, 'summary.json')}); rerun the same command to continue "
+              f"(finished runs are kept in {args.runs_dir}).")
+    if failures:
+        print(f"error: {len(failures)} experiment(s) failed: " + "; ".join(f"{k}: {v}" for k, v in failures.items())
+              + f". The others are recorded in {os.path.join(args.out, 'summary.json')}; rerun to retry.", file=sys.stderr)
+        return 1
+    return 0
 
 
 if __name__ == "__main__":

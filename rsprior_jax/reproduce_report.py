@@ -60,12 +60,14 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, s
     fig_dir = os.path.join(out, "figures")
     os.makedirs(fig_dir, exist_ok=True)
     now = sittings[-1]
+    # The calls that trained, analysed or checked something of it (not the reruns that only reported).
+    sittings = [x for x in sittings if x.get("worked", True)] or [now]
     lines = ["# Reproduction report", "",
              f"Preset `{args.preset}`, {args.seeds or 'preset'} seeds per experiment, base seed {args.seed}; "
              f"device {now['device']}. Wall time of this call {now['wall_s']:.0f} s with {now['jobs']} experiment(s) "
              f"at a time (training, analysis and report); the experiments' own training wall times sum to "
              f"{sum(r['wall_s'] for r in results.values()):.0f} s. "
-             + (f"The runs were made over {len(sittings)} calls of {', '.join('%.0f' % s['wall_s'] for s in sittings)} s, "
+             + (f"The runs and analyses were made over {len(sittings)} calls of {', '.join('%.0f' % s['wall_s'] for s in sittings)} s, "
                 f"{sum(s['wall_s'] for s in sittings):.0f} s in all. " if len(sittings) > 1 else "")
              + "Success and crash are over each seed's last 100 training episodes (epsilon-greedy); "
              "'greedy' is the final evaluation; return AUC is the mean episode return over all training episodes; "
