@@ -209,7 +209,7 @@ def _run_all(jobs_list, jobs, progress, log) -> tuple[dict, dict, dict, bool]:
     finally:
         for s, h in handlers.items():
             signal.signal(s, h)
-    with pool:
+    try:
         while pending:
             ready, _ = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
             for future in ready:
@@ -225,7 +225,13 @@ def _run_all(jobs_list, jobs, progress, log) -> tuple[dict, dict, dict, bool]:
                 event.set()  # reaches every worker: chunks and analyses in flight finish, queued jobs do not start
                 for future in pending:
                     future.cancel()
-    bar.close()
+    except KeyboardInterrupt:  # a second signal: quit at once; the runs resume from their last checkpoints
+        for child in mp.active_children():
+            child.kill()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        bar.close()
     return results, analyses, failures, any(worked)
 
 
