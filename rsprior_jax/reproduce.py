@@ -17,7 +17,8 @@ each experiment's config (``reproduce_report``).
 (``run_experiment``): on one GPU the latency-bound runs overlap their compiles, host work
 and small kernels. SIGINT/SIGTERM (to the driver or to its whole process group) lets the
 chunks and analyses in flight finish, checkpoints the interrupted runs, starts nothing more
-and records what finished in ``summary.json`` (a second signal quits at once). A failed
+and records what finished in ``summary.json``; a second signal quits at once (during a
+chunk of a run trained in the driver, at the chunk's end). A failed
 experiment does not stop the others; the call then exits with 1 and a rerun retries it.
 
 The reproduction can be made in several sittings (e.g. one study group per device call):
@@ -46,6 +47,7 @@ import numpy as np
 
 from rsprior_jax import config as C
 from rsprior_jax.reproduce_report import ANALYSED, device_name, unchanged, write_report, write_summary
+
 
 def _key(cfg, hypers):
     return json.dumps([dataclasses.asdict(cfg), {k: float(v) for k, v in hypers.items()}], sort_keys=True, default=str)
@@ -165,7 +167,7 @@ def _check_folders(runs, runs_dir, seed):
                              "remove it or use another --runs-dir.")
 
 
-def _run_all(jobs_list, jobs, progress, log) -> tuple[dict, dict, dict, bool]:
+def _run_all(jobs_list, jobs, progress) -> tuple[dict, dict, dict, bool]:
     """Every job, ``jobs`` at a time (worker processes when more than one).
 
     -> (results, analyses, failures {name: error}, whether any job trained or analysed). A
@@ -364,7 +366,7 @@ def _reproduce(args, log) -> int:
                   "analyse": name in analysed, "dest": os.path.join(args.out, "analysis", name),
                   "analysis_episodes": args.analysis_episodes, "prev": prev}
                  for i, name in enumerate(order, 1)]
-    results, analyses, failures, worked = _run_all(jobs_list, args.jobs, not args.no_progress, log)
+    results, analyses, failures, worked = _run_all(jobs_list, args.jobs, not args.no_progress)
     complete = len(results) == len(runs) and analysed <= set(analyses)
     sitting = {"studies": studies, "jobs": args.jobs, "finished": False, "worked": worked, "device": device_name(),
                "wall_s": time.perf_counter() - t0}
