@@ -25,7 +25,7 @@ timeout -s INT "${REPRODUCE_TIMEOUT:-480}" python -m rsprior_jax.reproduce --out
   --runs-dir "$REPRO_DIR/runs" --jobs "${JOBS:-6}" --no-progress --drop-checkpoints "$@" \
   > "$REPRO_DIR/log.txt" 2> "$REPRO_DIR/err.txt"
 rc=$?
-grep -v "^\[" "$REPRO_DIR/log.txt" | tail -n 25; grep -c "" "$REPRO_DIR/log.txt"; tail -n 8 "$REPRO_DIR/err.txt"
+grep -v "^\[" "$REPRO_DIR/log.txt" | tail -n 25; echo "$(wc -l < "$REPRO_DIR/log.txt") lines in the whole log"; tail -n 8 "$REPRO_DIR/err.txt"
 cp "$REPRO_DIR/log.txt" "$REPRO_DIR/reports/log.txt" 2>/dev/null
 tar czf "$OUT/reproduce.tgz" -C "$REPRO_DIR" --exclude='*/checkpoints' reports runs
 du -sh "$OUT/reproduce.tgz"
