@@ -13,30 +13,10 @@ import os
 import sys
 
 
-def _parse_value(text):
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    if text.lower() in ("true", "false"):
-        return text.lower() == "true"
-    return text
-
-
-def _pairs(items, what):
-    out = {}
-    for item in items or ():
-        if "=" not in item:
-            raise ValueError(f"{what} {item!r} must look like name=value.")
-        k, v = item.split("=", 1)
-        out[k.strip()] = _parse_value(v.strip())
-    return out
-
-
 def _train_parser(sub):
     p = sub.add_parser("train", help="train State-Net + DDQN runs into a run folder")
-    p.add_argument("--env", default="env1", help="registered arena name (see `python -m rsprior_jax envs`) or path of an arena MJCF")
+    p.add_argument("--env", default="env1",
+                   help="registered arena name (see `python -m rsprior_jax envs`) or path of an arena MJCF")
     p.add_argument("--preset", default="default", help="config preset: default (GPU) or tiny (CPU, minutes)")
     p.add_argument("--seeds", type=int, default=None, help="independent runs trained at once")
     p.add_argument("--seed", type=int, default=0, help="base random seed")
@@ -44,36 +24,26 @@ def _train_parser(sub):
     p.add_argument("--out", default=None, help="run folder (default runs/ENV/TIME)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR from its last checkpoint")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty run folder")
-    p.add_argument("--set", nargs="*", metavar="NAME=VALUE", help="static config fields, e.g. state_dim=3 representation=true_pose")
+    p.add_argument("--set", nargs="*", metavar="NAME=VALUE",
+                   help="static config fields, e.g. state_dim=3 representation=true_pose")
     p.add_argument("--env-set", nargs="*", metavar="NAME=VALUE", help="env options, e.g. n_beams=40 reward=orientation")
-    p.add_argument("--hyper", nargs="*", metavar="NAME=VALUE", help="dynamic hyperparameters, e.g. lr_q=3e-4 w_causality=5")
+    p.add_argument("--hyper", nargs="*", metavar="NAME=VALUE",
+                   help="dynamic hyperparameters, e.g. lr_q=3e-4 w_causality=5")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
 
 
 def _cmd_train(args):
     from rsprior_jax import config as C
-    from rsprior_jax import envs, runner
+    from rsprior_jax.drivers import runner
 
     if args.resume:
         summary = runner.train(None, None, args.resume, resume=True, progress=not args.no_progress,
                                max_chunks=args.max_chunks)
         return _report(summary, args.resume)
-    envs.arena_path(args.env)  # unknown names fail here, before anything compiles
-    overrides = _pairs(args.set, "--set option")
-    env_over = dict(C.preset(args.preset).env_overrides)
-    env_over.update(_pairs(args.env_set, "--env-set option"))
-    envs.env_config(**env_over)
-    overrides["env"] = args.env
-    overrides["env_overrides"] = tuple(sorted(env_over.items()))
-    if args.seeds is not None:
-        overrides["num_seeds"] = args.seeds
-    if args.episodes is not None:
-        overrides["episodes"] = args.episodes
-    if "q_hidden" in overrides:
-        overrides["q_hidden"] = tuple(int(x) for x in str(overrides["q_hidden"]).split(","))
-    cfg = C.preset(args.preset, **overrides)
-    hypers = C.hypers(**_pairs(args.hyper, "--hyper option"))
+    fields = C.parse_pairs(args.set, "--set")
+    fields.update({k: v for k, v in (("num_seeds", args.seeds), ("episodes", args.episodes)) if v is not None})
+    cfg, hypers = C.build(args.preset, env=args.env, set=fields, env_set=args.env_set, hyper=args.hyper)
     out = args.out or os.path.join("runs", os.path.basename(args.env).removesuffix(".xml"),
                                    datetime.datetime.now().strftime("%Y%m%d-%H%M%S"))
     summary = runner.train(cfg, hypers, out, seed=args.seed, overwrite=args.overwrite,
@@ -89,11 +59,12 @@ def _export_parser(sub):
 
 
 def _cmd_export(args):
-    from rsprior_jax import export
+    from rsprior_jax.drivers import export
 
     meta = export.export(args.run_dir, args.out_file, args.seed_index)
-    print(f"wrote {args.out_file}: {meta['representation']} policy ({meta['modality']}, state_dim {meta['state_dim']}) "
-          f"of seed index {meta['seed_index']} after {meta['episodes_trained']} episodes in {meta['env']}")
+    print(f"wrote {args.out_file}: {meta['representation']} policy ({meta['modality']}, "
+          f"state_dim {meta['state_dim']}) of seed index {meta['seed_index']} after {meta['episodes_trained']} "
+          f"episodes in {meta['env']}")
     return 0
 
 
@@ -129,7 +100,7 @@ def main(argv=None):
         print(f"error: {e}", file=sys.stderr)
         return 2
     except Exception as e:
-        from rsprior_jax.runner import TrainingError
+        from rsprior_jax.rundir import TrainingError
         if isinstance(e, TrainingError):
             print(f"error: {e}", file=sys.stderr)
             return 1

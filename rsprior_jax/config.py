@@ -3,17 +3,20 @@
 Static settings fix shapes and the compiled program (a frozen, hashable dataclass);
 dynamic hyperparameters (learning rates, gamma, epsilon, loss weights, tolerances) are a
 pytree of arrays passed to the compiled program, so a sweep can vmap over them.
-``experiment(name)`` builds the named configurations of the SPEC's studies (``EXPERIMENTS``).
+``build(preset, env=, set=, env_set=, hyper=)`` assembles both from a preset and overrides, for
+every command line and the studies' catalogue (``rsprior_jax.drivers.experiments``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import jax.numpy as jnp
+import numpy as np
 
-from rsprior_jax.envs import EnvConfig, env_config
+from rsprior_jax.envs import EnvConfig, arena_path, env_config
 from rsprior_jax.networks import CONV_IMPLS, MODALITIES
 from rsprior_jax.priors import DEFAULT_WEIGHTS, KINDS
 
@@ -130,7 +133,7 @@ def hypers(**overrides) -> dict[str, Any]:
             v = float(v)
         except (TypeError, ValueError):
             raise ValueError(f"hyperparameter {k}={v!r} is not a number.") from None
-        if not v >= 0 or v != v:
+        if not (math.isfinite(v) and v >= 0):
             raise ValueError(f"hyperparameter {k}={v!r} is invalid; it must be a finite number >= 0.")
         if k in ("eps", "gamma") and v > 1:
             raise ValueError(f"hyperparameter {k}={v!r} is invalid; it must lie in [0, 1].")
@@ -159,62 +162,123 @@ def preset(name: str, **overrides) -> TrainConfig:
     return PRESETS[name].replace(**overrides).validate()
 
 
-# The runs of the SPEC's section 4. Each: what it is, and overrides of TrainConfig fields
-# ("config"), env options ("env") and hyperparameters ("hypers") on top of a preset.
-EXPERIMENTS: dict[str, dict] = {
-    "priors_reward": dict(about="reward-shaped priors, camera+LiDAR, n=5, env1, distance reward (the default)"),
-    "priors_action": dict(about="original priors (Jonschkowski & Brock 2015): pairs conditioned on actions",
-                          config=dict(prior_kind="action")),
-    "true_pose": dict(about="RL on the true pose (x, y, cos yaw, sin yaw)", config=dict(representation="true_pose")),
-    "end_to_end": dict(about="end-to-end RL: State-Net trained by the TD loss", config=dict(representation="end_to_end")),
-    "autoencoder": dict(about="State-Net trained as an autoencoder (reconstruction MSE) instead of priors",
-                        config=dict(representation="autoencoder")),
-    "modality_camera": dict(about="priors, camera only", config=dict(modality="camera")),
-    "modality_lidar": dict(about="priors, LiDAR only", config=dict(modality="lidar")),
-    **{f"state_dim_{n}": dict(about=f"priors, state dimension n={n}" + (" (as priors_reward)" if n == 5 else ""),
-                              config=dict(state_dim=n)) for n in (2, 3, 5, 10, 100)},
-    "reward_orientation": dict(about="priors, orientation reward 1 - exp(eta_2 |heading error|)",
-                               env=dict(reward="orientation")),
-    "two_targets": dict(about="priors, env1 with two targets (one drawn per episode)", config=dict(env="env1_two_targets")),
-    **{f"arena_{e}": dict(about=f"priors in {e}" + (" (the sim-to-real transfer arena)" if e == "env4" else ""),
-                          config=dict(env=e)) for e in ("env2", "env3", "env4", "env5")},
-}
+# --- Assembly: a preset, NAME=VALUE overrides and env options -> (TrainConfig, hyperparameters) ---
 
-# SPEC section 4's studies -> the experiments each compares (env1's priors run is "priors_reward").
-STUDIES: dict[str, tuple] = {
-    "modalities": ("priors_reward", "modality_camera", "modality_lidar"),
-    "priors": ("priors_reward", "priors_action"),
-    "state_dim": tuple(f"state_dim_{n}" for n in (2, 3, 5, 10, 100)),
-    "baselines": ("priors_reward", "true_pose", "end_to_end", "autoencoder"),
-    "arenas": ("priors_reward", "arena_env2", "arena_env3", "arena_env4", "arena_env5"),
-    "rewards": ("priors_reward", "reward_orientation"),
-    "multi_target": ("two_targets",),
-    "robustness": ("priors_reward",),
-    "transfer": ("arena_env4",),
-}
+_KINDS = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
 
 
-def experiment(name: str, preset: str = "default", **overrides) -> tuple[TrainConfig, dict[str, Any]]:
-    """The named experiment on `preset` -> (TrainConfig, hyperparameters).
+def parse_value(what: str, name: str, value, default):
+    """`value` of setting `name` (``what``: "config field", "env option" or "hyperparameter") in the type of `default`.
 
-    ``overrides`` go by name to TrainConfig fields, env options or hyperparameters, e.g.
-    ``experiment("two_targets", "tiny", num_seeds=1, n_beams=20, lr_q=3e-4)``; env options
-    update the preset's ``env_overrides``.
+    Text is parsed by that type: bool ``true``/``false``/``1``/``0``, int, float, a tuple of
+    ints as ``64,64`` (of pairs as ``0.26,0;0.06,-1.2``), str; other values must already have
+    it. A bad value raises ValueError, one sentence naming the setting and the type it needs.
     """
-    if name not in EXPERIMENTS:
-        raise ValueError(f"unknown experiment {name!r}; use one of {', '.join(EXPERIMENTS)}.")
-    spec = EXPERIMENTS[name]
-    fields = {f.name for f in dataclasses.fields(TrainConfig)} - {"env_overrides"}
-    env_fields = {f.name for f in dataclasses.fields(EnvConfig)}
-    unknown = sorted(set(overrides) - fields - env_fields - set(DEFAULT_HYPERS))
+    kind = type(default)
+    if kind is tuple:
+        inner = type(default[0]) if default else int
+        try:
+            if inner is tuple:
+                groups = value.split(";") if isinstance(value, str) else value
+                item_kind, width = type(default[0][0]), len(default[0])
+                out = tuple(tuple(_parse_scalar(x, item_kind) for x in (g.split(",") if isinstance(g, str) else g))
+                            for g in groups)
+                if any(len(g) != width for g in out):
+                    raise ValueError
+                return out
+            items = value.split(",") if isinstance(value, str) else value
+            return tuple(_parse_scalar(x.strip() if isinstance(x, str) else x, inner) for x in items)
+        except (TypeError, ValueError):
+            expected = "pairs of numbers like 0.26,0;0.06,-1.2" if inner is tuple else "integers like 64,64"
+            raise ValueError(f"{what} {name}={value!r} is invalid; it must be {expected}.") from None
+    try:
+        return _parse_scalar(value, kind)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} {name}={value!r} is invalid; it must be {_KINDS.get(kind, kind.__name__)}.") from None
+
+
+def _parse_scalar(value, kind):
+    if isinstance(value, str):
+        text = value.strip()
+        if kind is bool:
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError
+            return text.lower() in ("true", "1")
+        return kind(text) if kind in (int, float) else text
+    if kind is bool and isinstance(value, bool):
+        return value
+    if kind is int and isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return int(value)
+    if kind is float and isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        return float(value)
+    if kind is str and isinstance(value, str):
+        return value
+    raise TypeError
+
+
+def parse_pairs(items, flag: str) -> dict:
+    """``["name=value", ...]`` (the CLI's ``--set`` / ``--env-set`` / ``--hyper``) -> {name: text}."""
+    out = {}
+    for item in items or ():
+        name, sep, value = str(item).partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"{flag} option {item!r} must look like name=value.")
+        out[name.strip()] = value.strip()
+    return out
+
+
+def _options(items, flag: str) -> dict:
+    if items is None:
+        return {}
+    return dict(items) if isinstance(items, dict) else parse_pairs(items, flag)
+
+
+_CONFIG_FIELDS = {f.name: f.default for f in dataclasses.fields(TrainConfig) if f.name != "env_overrides"}
+_ENV_FIELDS = {f.name: f.default for f in dataclasses.fields(EnvConfig)}
+
+
+def split_options(options: dict) -> tuple[dict, dict, dict]:
+    """Options by name -> (TrainConfig fields, env options, hyperparameters); an unknown name raises ValueError."""
+    unknown = sorted(set(options) - set(_CONFIG_FIELDS) - set(_ENV_FIELDS) - set(DEFAULT_HYPERS))
     if unknown:
-        raise ValueError(f"unknown option(s) {', '.join(unknown)} for experiment {name!r}; allowed: config fields "
-                         f"{', '.join(sorted(fields))}; env options {', '.join(sorted(env_fields))}; "
+        raise ValueError(f"unknown option(s) {', '.join(unknown)}; allowed: config fields "
+                         f"{', '.join(sorted(_CONFIG_FIELDS))}; env options {', '.join(sorted(_ENV_FIELDS))}; "
                          f"hyperparameters {', '.join(DEFAULT_HYPERS)}.")
-    pick = lambda keys: {k: v for k, v in overrides.items() if k in keys}
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; use one of {', '.join(PRESETS)}.")
-    env_over = {**dict(PRESETS[preset].env_overrides), **spec.get("env", {}), **pick(env_fields)}
+    pick = lambda names: {k: v for k, v in options.items() if k in names}
+    return pick(_CONFIG_FIELDS), pick(_ENV_FIELDS), pick(DEFAULT_HYPERS)
+
+
+def build(preset_name: str = "default", *, env: str | None = None, set=None, env_set=None,
+          hyper=None) -> tuple[TrainConfig, dict[str, Any]]:
+    """The one assembly of a run's settings -> (validated TrainConfig, hyperparameters).
+
+    ``set``, ``env_set`` and ``hyper`` are TrainConfig fields, env options and hyperparameters,
+    each a dict or a list of ``"name=value"`` strings (the CLI's options); text values are
+    parsed by the setting's type (``parse_value``). Env options update the preset's
+    ``env_overrides``; ``env`` (an arena name or MJCF path) overrides ``set``'s. Everything is
+    checked here, before anything compiles: a bad name or value raises ValueError.
+    """
+    if preset_name not in PRESETS:
+        raise ValueError(f"unknown preset {preset_name!r}; use one of {', '.join(PRESETS)}.")
+    fields = _options(set, "--set")
+    if "env_overrides" in fields:
+        raise ValueError("config field env_overrides is not set directly; give env options with --env-set (env_set).")
+    unknown = sorted(k for k in fields if k not in _CONFIG_FIELDS)
+    if unknown:
+        raise ValueError(f"unknown config option(s) {', '.join(unknown)}; "
+                         f"allowed: {', '.join(sorted(_CONFIG_FIELDS))}.")
+    fields = {k: parse_value("config field", k, v, _CONFIG_FIELDS[k]) for k, v in fields.items()}
+    if env is not None:
+        fields["env"] = env
+    arena_path(fields.get("env", PRESETS[preset_name].env))  # an unknown arena name fails here
+    env_options = _options(env_set, "--env-set")
+    unknown = sorted(k for k in env_options if k not in _ENV_FIELDS)
+    if unknown:
+        raise ValueError(f"unknown env option(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_ENV_FIELDS))}.")
+    env_over = {**dict(PRESETS[preset_name].env_overrides),
+                **{k: parse_value("env option", k, v, _ENV_FIELDS[k]) for k, v in env_options.items()}}
     env_config(**env_over)  # bad env options fail here, with their own sentence
-    cfg = PRESETS[preset].replace(**spec.get("config", {}), **pick(fields), env_overrides=tuple(sorted(env_over.items())))
-    return cfg.validate(), hypers(**{**spec.get("hypers", {}), **pick(DEFAULT_HYPERS)})
+    cfg = preset(preset_name, **fields, env_overrides=tuple(sorted(env_over.items())))
+    hyper = _options(hyper, "--hyper")
+    return cfg, hypers(**{k: parse_value("hyperparameter", k, v, 0.0) if k in DEFAULT_HYPERS else v
+                          for k, v in hyper.items()})

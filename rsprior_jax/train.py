@@ -22,6 +22,7 @@ different steps and the vmapped per-run convolutions are slow).
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Callable
 
 import jax
@@ -29,7 +30,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from rsprior_jax import buffer, ddqn, priors
+from rsprior_jax import acting, buffer, ddqn, priors
 from rsprior_jax.config import STATE_UPDATED, TrainConfig
 from rsprior_jax.envs import EnvState, NavEnv, make
 from rsprior_jax.networks import Decoder, QNet, StateNet, pose_features, reconstruction_loss
@@ -62,6 +63,18 @@ class RunState:
     next_state_update: jax.Array  # [] int32 episode count that triggers the next update
     episode_log: dict  # LOG_FIELDS -> [episodes]
     prior_terms: dict  # PRIOR_TERMS -> last State-Net update's loss terms (autoencoder: all in "total")
+
+
+def chunk_limit(config: TrainConfig, max_steps: int) -> int:
+    """Chunks that always suffice for the episode budget: episodes end by the step limit at the latest."""
+    return math.ceil(config.episodes / config.num_envs * max_steps / config.chunk_steps) + 1
+
+
+def init_args(config: TrainConfig, hypers: dict, seed: int) -> tuple:
+    """``Trainer.init``'s arguments: one key per run from ``seed``, the hyperparameters broadcast to the runs."""
+    R = config.num_seeds
+    keys = jax.random.split(jax.random.PRNGKey(seed), R)
+    return keys, {k: jnp.broadcast_to(jnp.float32(v), (R,)) for k, v in hypers.items()}
 
 
 def _adam(learning_rate):
@@ -344,29 +357,14 @@ def make_train(config: TrainConfig) -> Trainer:
     def init(keys, hypers):
         return jax.vmap(init_one)(keys, hypers)
 
-    def evaluate_one(run: RunState, key, lights_off_steps=(0, 0)):
+    def evaluate_one(run: RunState, key):
         """Greedy episodes from fresh starts, one per env slot; first episode of each slot counts."""
-        E = config.eval_episodes
-        states = jax.vmap(env.reset)(jax.random.split(key, E))
+        def q_fn(obs, pose, target):
+            feats = features(run.s_params, obs, pose, target)
+            return q_values(run.q_params, feats, target), feats
 
-        def body(carry, _):
-            es, finished, ret, reached, crashed, length = carry
-            feats = features(run.s_params, es.obs, es.info["pose"], es.target)
-            action = jnp.argmax(q_values(run.q_params, feats, es.target), -1)
-            new = jax.vmap(env.step)(es, action)
-            live = ~finished
-            ret = ret + live * new.reward
-            length = length + live
-            reached = reached | (live & new.info["reached"])
-            crashed = crashed | (live & new.info["crashed"])
-            finished = finished | new.terminated | new.truncated
-            return (new, finished, ret, reached, crashed, length), None
-
-        zeros_b = jnp.zeros(E, bool)
-        carry = (states, zeros_b, jnp.zeros(E), zeros_b, zeros_b, jnp.zeros(E, jnp.int32))
-        (_, _, ret, reached, crashed, length), _ = jax.lax.scan(body, carry, None, length=env.config.max_steps)
-        return {"eval_return": ret.mean(), "eval_success": reached.mean(), "eval_crash": crashed.mean(),
-                "eval_length": length.mean()}
+        totals, _ = acting.rollout(env, q_fn, key, config.eval_episodes)
+        return acting.evaluation(totals)
 
     def evaluate(runs, key):
         return jax.vmap(evaluate_one)(runs, jax.random.split(key, R))

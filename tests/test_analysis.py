@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 
 from rsprior_jax import config as C
-from rsprior_jax import runner
-from rsprior_jax.analysis import analyze_run, fit_pca, gtc, knn_mse, pearson, robustness, rollouts
+from rsprior_jax import rundir
+from rsprior_jax.analysis import fit_pca, gtc, knn_mse, pearson, robustness, rollouts
+from rsprior_jax.drivers import runner
+from rsprior_jax.drivers.analyze import analyze_run, collect, make_rollout
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 rng = np.random.default_rng(0)
@@ -85,11 +87,11 @@ def tiny_run(tmp_path_factory):
 
 
 def test_dark_window_darkens_exactly_the_chosen_steps(tiny_run):
-    trainer, runs, *_ = runner.load_run(tiny_run)
-    rollout = rollouts.make_rollout(trainer, 4)
+    trainer, runs, *_ = rundir.load_run(tiny_run)
+    rollout = make_rollout(trainer, 4)
     key = jax.random.PRNGKey(0)
-    lit = rollouts.collect(rollout, runs, key)
-    dark = rollouts.collect(rollout, runs, key, (10, 15))
+    lit = collect(rollout, runs, key)
+    dark = collect(rollout, runs, key, (10, 15))
     t = np.arange(trainer.env.config.max_steps)
     np.testing.assert_array_equal(dark["dark"][0, 0], (t >= 10) & (t < 25))
     assert not lit["dark"].any()

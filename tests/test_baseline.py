@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from rsprior_jax import config as C
 from rsprior_jax import envs
-from rsprior_jax.baseline import SequentialNavEnv, footprint_crash, run_sequential, shaped_reward
-from rsprior_jax.envs import rewards
+from rsprior_jax.drivers.baseline import SequentialLearner, SequentialNavEnv, run_sequential
 from rsprior_jax.sim import robot, sensors
 
 ENVS = ("env1", "env4")
@@ -115,18 +115,44 @@ def test_step_matches_jax_env():
         assert info["episode_length"] == int(state.step_count)
 
 
-def test_crash_and_reward_ports():
-    spec = envs.make("env4").spec
-    rng = np.random.default_rng(0)
-    poses = np.concatenate([rng.uniform(-1.7, 1.7, (300, 2)), rng.uniform(-np.pi, np.pi, (300, 1))], -1).astype(np.float32)
-    want = np.asarray(jax.jit(jax.vmap(lambda p: sensors.footprint_crash(spec, p, 0.01)))(jnp.asarray(poses)))
-    got = np.array([footprint_crash(spec, p, 0.01) for p in poses])
-    assert 0 < want.sum() < len(want)
-    np.testing.assert_array_equal(got, want)
-    for kind in rewards.REWARD_KINDS:
-        for d, h, reached, crashed in ((0.7, -2.0, False, False), (0.1, 0.3, True, False), (1.2, 1.0, False, True)):
-            args = (d, h, reached, crashed, 20.0, -30.0, 0.15, 0.3)
-            np.testing.assert_allclose(shaped_reward(kind, *args), float(rewards.shaped_reward(kind, *args)), rtol=1e-6)
+def test_crash_and_reward_are_the_envs():
+    """The baseline judges a transition with the env's own crash test and reward (no port to drift)."""
+    for kind in ("distance", "orientation"):
+        seq = SequentialNavEnv("env4", reward=kind, r_crashed=-30.0)
+        env = envs.make("env4", reward=kind, r_crashed=-30.0)
+        state = jax.jit(env.reset)(jax.random.PRNGKey(1))
+        step = jax.jit(env.step)
+        rng = np.random.default_rng(0)
+        crashes = 0
+        for pose in np.concatenate([rng.uniform(-1.7, 1.7, (40, 2)), rng.uniform(-np.pi, np.pi, (40, 1))], -1):
+            s = state.replace(qpos=jnp.asarray(pose, jnp.float32), step_count=jnp.int32(1))
+            new = step(s, jnp.int32(0))
+            seq.reset(0)
+            seq.set_state(np.asarray(s.qpos), target=np.asarray(s.target))
+            _, reward, terminated, _, info = seq.step(0)
+            assert info["crashed"] == bool(new.info["crashed"]) and terminated == bool(new.terminated)
+            np.testing.assert_allclose(reward, float(new.reward), atol=1e-4)
+            crashes += info["crashed"]
+        assert 0 < crashes < 40
+
+
+def test_sequential_learner_state_net_uses_lr_state():
+    cfg = C.preset("tiny", batch_size=8, state_batch_size=8, state_update_steps=2,
+                   env_overrides=(("n_beams", 16), ("camera_width", 8), ("camera_height", 6)))
+    frozen = SequentialLearner(cfg, seed=0, hypers=C.hypers(lr_state=0.0))
+    for _ in range(12):
+        frozen.step(eps=1.0)
+    before = jax.tree_util.tree_map(np.asarray, frozen.s_params)
+    assert frozen.time_state_update() > 0
+    for a, b in zip(jax.tree_util.tree_leaves(before), jax.tree_util.tree_leaves(frozen.s_params)):
+        np.testing.assert_array_equal(a, np.asarray(b))  # lr_state=0: no step, whatever lr_q is
+    moving = SequentialLearner(cfg, seed=0, hypers=C.hypers(lr_q=0.0))
+    for _ in range(12):
+        moving.step(eps=1.0)
+    before = jax.tree_util.tree_map(np.asarray, moving.s_params)
+    moving.time_state_update()
+    assert any(not np.array_equal(a, np.asarray(b))
+               for a, b in zip(jax.tree_util.tree_leaves(before), jax.tree_util.tree_leaves(moving.s_params)))
 
 
 def test_auto_reset_and_truncation():

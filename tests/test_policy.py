@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from rsprior_jax import config as C
-from rsprior_jax import export, policy, runner
+from rsprior_jax import policy, rundir
+from rsprior_jax.drivers import export, runner
 from rsprior_jax.train import make_train
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -61,7 +62,7 @@ def _policy_q(pi, obs, pose, target, with_target, with_pose):
 
 def test_exported_policy_acts_like_the_trainer(trained):
     run_dir, out = trained
-    trainer, runs, config, _, _ = runner.load_run(run_dir)
+    trainer, runs, config, _, _ = rundir.load_run(run_dir)
     pi = policy.load(out)
     assert pi.config["seed_index"] == 1 and pi.config["episodes_trained"] == 8
     assert pi.config["source_run"] == os.path.abspath(run_dir)

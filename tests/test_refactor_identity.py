@@ -11,7 +11,7 @@ import os
 import sys
 
 from rsprior_jax import config as C
-from rsprior_jax import runner
+from rsprior_jax.drivers import runner
 
 REFERENCE = os.path.join(os.path.dirname(__file__), "data", "tiny_run_reference.json")
 CONFIG = dict(num_seeds=2, episodes=10, random_episodes=4, state_update_every=3, chunk_steps=20)

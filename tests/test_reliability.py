@@ -9,7 +9,7 @@ import time
 import pytest
 
 from rsprior_jax import config as C
-from rsprior_jax import runner
+from rsprior_jax.drivers import runner
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

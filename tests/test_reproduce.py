@@ -11,13 +11,13 @@ import time
 
 import pytest
 
-from rsprior_jax import config as C
-from rsprior_jax import reproduce
+from rsprior_jax.drivers import experiments as X
+from rsprior_jax.drivers import reproduce
 
 
 def test_plan_covers_every_study_and_shares_identical_runs():
-    alias, runs = reproduce.plan(list(C.STUDIES), "tiny")
-    assert set(alias) == {n for names in C.STUDIES.values() for n in names}
+    alias, runs = reproduce.plan(list(X.STUDIES), "tiny")
+    assert set(alias) == {n for names in X.STUDIES.values() for n in names}
     assert alias["state_dim_5"] == "priors_reward" and "state_dim_5" not in runs
     assert len(runs) == len(alias) - 1
     assert runs["two_targets"][0].env == "env1_two_targets" and runs["priors_action"][0].prior_kind == "action"
@@ -117,7 +117,7 @@ def test_sigint_stops_every_experiment_in_flight_and_records_it(tmp_path, to):
 
 
 def test_a_failed_experiment_does_not_stop_the_others(tmp_path, monkeypatch, capsys):
-    from rsprior_jax import runner
+    from rsprior_jax.drivers import runner
 
     real = runner.train
 

@@ -15,7 +15,8 @@ import time
 
 import pytest
 
-from rsprior_jax import sweep
+from rsprior_jax import config as C
+from rsprior_jax.drivers import sweep
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GRID = "w_causality=5,15 w_repeatability=1,15"
@@ -73,7 +74,7 @@ def test_bad_grid_on_the_cli(tmp_path):
 
 
 def test_chunk_size_from_memory_estimate():
-    cfg = sweep.C.preset("tiny")
+    cfg = C.preset("tiny")
     per_run = sweep.bytes_per_run(cfg)
     assert per_run > cfg.num_envs * cfg.buffer_capacity * 32 * 24 * 3  # the camera replay alone
     assert sweep.auto_chunk_size(cfg, 100, 4, budget=per_run * sweep.MEMORY_FACTOR * 5) == 20

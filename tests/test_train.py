@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from rsprior_jax import config as C
-from rsprior_jax import runner
+from rsprior_jax.drivers import experiments as X
+from rsprior_jax.drivers import runner
 from rsprior_jax.train import make_train
 
 TINY = dict(episodes=10, random_episodes=4, state_update_every=3, chunk_steps=20)
@@ -134,10 +135,10 @@ def test_config_errors_are_clear():
         C.preset("tiny", num_envs=0)
 
 
-@pytest.mark.parametrize("name", list(C.EXPERIMENTS))
+@pytest.mark.parametrize("name", list(X.EXPERIMENTS))
 def test_every_experiment_builds_and_traces(name):
-    cfg, hyp = C.experiment(name, "tiny")
-    spec = C.EXPERIMENTS[name]
+    cfg, hyp = X.experiment(name, "tiny")
+    spec = X.EXPERIMENTS[name]
     assert all(getattr(cfg, k) == v for k, v in spec.get("config", {}).items())
     assert dict(cfg.env_overrides) == {**dict(C.PRESETS["tiny"].env_overrides), **spec.get("env", {})}
     trainer = make_train(cfg)
@@ -149,16 +150,16 @@ def test_every_experiment_builds_and_traces(name):
 
 
 def test_experiment_overrides_and_errors():
-    assert set(sum(C.STUDIES.values(), ())) <= set(C.EXPERIMENTS)
-    cfg, hyp = C.experiment("reward_orientation", "tiny", num_seeds=1, n_beams=20, lr_q=3e-4)
+    assert set(sum(X.STUDIES.values(), ())) <= set(X.EXPERIMENTS)
+    cfg, hyp = X.experiment("reward_orientation", "tiny", num_seeds=1, n_beams=20, lr_q=3e-4)
     assert cfg.num_seeds == 1 and dict(cfg.env_overrides) == {"n_beams": 20, "max_steps": 60, "reward": "orientation"}
     assert float(hyp["lr_q"]) == pytest.approx(3e-4)
     with pytest.raises(ValueError, match="unknown experiment 'magic'.*priors_reward"):
-        C.experiment("magic")
+        X.experiment("magic")
     with pytest.raises(ValueError, match="unknown option.*bogus"):
-        C.experiment("true_pose", bogus=1)
+        X.experiment("true_pose", bogus=1)
     with pytest.raises(ValueError, match="reward='smell'"):
-        C.experiment("true_pose", reward="smell")
+        X.experiment("true_pose", reward="smell")
 
 
 def _two_tiny_runs(done, seed, **overrides):

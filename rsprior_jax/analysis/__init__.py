@@ -1,12 +1,12 @@
-"""Host-side analysis of trained runs (NumPy, scikit-learn, matplotlib); never imported by training.
+"""Analysis of learned states on host arrays (NumPy, scikit-learn, matplotlib).
 
->>> from rsprior_jax.analysis import analyze_run
->>> numbers = analyze_run("runs/env1/20250101-120000", episodes=32)
->>> numbers["n_components"], numbers["gtc_mean"], numbers["knn_mse"], numbers["robustness"]["crash_while_dark_mean"]
+It reads recorded rollouts and writes numbers and figures; it never imports the training
+program or the drivers (``rsprior_jax.drivers.analyze.analyze_run`` rolls a trained run out
+and calls ``write_analysis``).
 """
 
 from rsprior_jax.analysis.metrics import PCA_RULE, VARIANCE_THRESHOLD, fit_pca, gtc, knn_mse, pearson
-from rsprior_jax.analysis.report import DEFAULT_LIGHTS_OFF, analyze_run, representation_metrics
+from rsprior_jax.analysis.report import representation_metrics, write_analysis
 
-__all__ = ["analyze_run", "representation_metrics", "fit_pca", "gtc", "knn_mse", "pearson", "PCA_RULE",
-           "VARIANCE_THRESHOLD", "DEFAULT_LIGHTS_OFF"]
+__all__ = ["write_analysis", "representation_metrics", "fit_pca", "gtc", "knn_mse", "pearson", "PCA_RULE",
+           "VARIANCE_THRESHOLD"]

@@ -1,4 +1,4 @@
-"""``analyze_run``: everything the analysis writes into ``RUN_DIR/analysis/``.
+"""``write_analysis``: what the analysis of a run's recorded rollouts writes into its folder.
 
     pca.json                 rule, explained-variance ratios, number of components (per seed too)
     correlations.csv         Pearson r of each principal component with the ground truth
@@ -7,12 +7,12 @@
     pca_variance.png         explained variance per component, cumulative, threshold
     tsne_distance.png        t-SNE of the states coloured by true distance to the target
     tsne_heading_error.png   ... by true heading error (tsne_target.png too with several targets)
-    learning_curves.png      success, crash ratio, return vs episode, mean +- std over seeds
     robustness.png           x-y paths with the dark part marked
 
 The detailed representation analysis (PCA, correlations, t-SNE, GTC, KNN-MSE) is of one
 run (``seed_index``): each run learns its own state space. GTC, KNN-MSE and the number of
-components are also given for every run, with mean and std.
+components are also given for every run, with mean and std. Rolling out a trained run and
+its learning curves are the driver's part (``rsprior_jax.drivers.analyze.analyze_run``).
 """
 
 from __future__ import annotations
@@ -22,13 +22,10 @@ import json
 import math
 import os
 
-import jax
 import numpy as np
 from sklearn.manifold import TSNE
 
-from rsprior_jax import runner
 from rsprior_jax.analysis import figures, metrics, robustness, rollouts
-from rsprior_jax.plots import learning_curves
 
 DEFAULT_LIGHTS_OFF = (10, 15)
 """(first dark step, dark steps): 2 s into the episode, dark for 3 s at the 0.2 s control period."""
@@ -67,7 +64,8 @@ def representation_metrics(states: np.ndarray, truth: np.ndarray, knn_k: int = 5
             "knn_mse": metrics.knn_mse(states, truth[:, :rollouts.POSE_COLUMNS], knn_k)}
 
 
-def _check(episodes, knn_k, threshold, tsne_points):
+def check_arguments(episodes, knn_k, threshold, tsne_points):
+    """One sentence (ValueError) for an analysis argument out of range."""
     for name, value, low in (("episodes", episodes, 2), ("knn_k", knn_k, 1), ("tsne_points", tsne_points, 5)):
         if not isinstance(value, (int, np.integer)) or value < low:
             raise ValueError(f"{name}={value!r} is invalid; it must be an integer >= {low}.")
@@ -92,42 +90,22 @@ def _tsne_figures(out, states, truth: dict, targets, title, points, seed, log):
                             [f"target ({x:.2f}, {y:.2f})" for x, y in seen], title)
 
 
-def analyze_run(run_dir: str, episodes: int = 32, seed_index: int = 0, lights_off: tuple[int, int] | None = None,
-                knn_k: int = 5, variance_threshold: float = metrics.VARIANCE_THRESHOLD, tsne_points: int = 2000,
-                rollout_seed: int = 0, out: str | None = None, log=print) -> dict:
-    """Analyse a trained run folder; writes `out` (default ``run_dir/analysis``) and returns the key numbers.
+def write_analysis(out: str, lit: dict, dark: dict, run: dict, seed_index: int, dark_start: int, dark_steps: int,
+                   knn_k: int = 5, variance_threshold: float = metrics.VARIANCE_THRESHOLD, tsne_points: int = 2000,
+                   rollout_seed: int = 0, log=print) -> dict:
+    """The analysis of recorded rollouts without (`lit`) and with (`dark`) the lights-off window, into `out`.
 
-    `episodes` greedy rollouts per run, lights-off window ``(first dark step, dark steps)``
-    (default ``DEFAULT_LIGHTS_OFF``). The returned dict holds n_components,
-    explained_variance_ratio, gtc, gtc_mean, knn_mse, correlations {PC: {truth: r}},
-    rollout success/crash, per_seed statistics and the robustness numbers.
-    Bad arguments or a folder that is not a trained run raise ValueError (one sentence).
+    ``run`` describes the run: run_dir, env, representation, control_period [s], arena (the
+    env's ``ArenaSpec``, for the trajectories figure), reach_distance [m], num_targets. Returns
+    n_components, explained_variance_ratio, gtc, gtc_mean, knn_mse, correlations {PC: {truth:
+    r}}, rollout success/crash, per_seed statistics and the robustness numbers.
     """
-    _check(episodes, knn_k, variance_threshold, tsne_points)
-    if not os.path.isdir(run_dir):
-        raise ValueError(f"run folder {run_dir!r} does not exist.")
-    trainer, runs, config, _, _ = runner.load_run(run_dir)
-    R, T = config.num_seeds, trainer.env.config.max_steps
-    if not 0 <= seed_index < R:
-        raise ValueError(f"seed index {seed_index} is out of range; the run has {R} seed(s): 0..{R - 1}.")
-    dark_start, dark_steps = DEFAULT_LIGHTS_OFF if lights_off is None else lights_off
-    integers = all(isinstance(v, (int, np.integer)) for v in (dark_start, dark_steps))
-    if not (integers and dark_start >= 0 and dark_steps >= 1 and dark_start + dark_steps < T):
-        raise ValueError(f"lights-off window {dark_start},{dark_steps} is invalid; it needs integers START >= 0, LENGTH >= 1 "
-                         f"and START + LENGTH < the step limit {T}, so that the lights come back.")
-    out = out or os.path.join(run_dir, "analysis")
     os.makedirs(out, exist_ok=True)
-
-    log(f"greedy rollouts: {episodes} episodes x {R} seed(s), lights on and off ({dark_start},{dark_steps})")
-    rollout = rollouts.make_rollout(trainer, episodes)
-    key = jax.random.PRNGKey(rollout_seed)
-    lit = rollouts.collect(rollout, runs, key)
-    dark = rollouts.collect(rollout, runs, key, (dark_start, dark_steps))
-
+    R, episodes = lit["live"].shape[:2]
     per_run = [representation_metrics(*rollouts.samples(lit, r)[:2], knn_k, variance_threshold) for r in range(R)]
     states, truth, truth_names = rollouts.samples(lit, seed_index)
     chosen = per_run[seed_index]
-    title = f"{config.env}, {config.representation}, n={states.shape[1]}"
+    title = f"{run['env']}, {run['representation']}, n={states.shape[1]}"
     pca, k = metrics.fit_pca(states, variance_threshold)
     ratios = pca.explained_variance_ratio_ if pca is not None else np.zeros(0)
     corr = metrics.pearson(pca.transform(states), truth) if pca is not None else np.zeros((0, len(truth_names)))
@@ -146,7 +124,7 @@ def analyze_run(run_dir: str, episodes: int = 32, seed_index: int = 0, lights_of
 
     outcome = rollouts.outcomes(lit)
     metrics_json = {
-        "run_dir": os.path.abspath(run_dir), "env": config.env, "representation": config.representation,
+        "run_dir": os.path.abspath(run["run_dir"]), "env": run["env"], "representation": run["representation"],
         "state_dim": states.shape[1], "seed_index": seed_index, "episodes_per_seed": episodes,
         "samples": len(states), "ground_truth": truth_names, "n_components": k,
         "gtc": dict(zip(truth_names, chosen["gtc"])), "gtc_mean": chosen["gtc_mean"],
@@ -159,12 +137,12 @@ def analyze_run(run_dir: str, episodes: int = 32, seed_index: int = 0, lights_of
     _write_json(os.path.join(out, "metrics.json"), metrics_json)
 
     rob = robustness.summarize(lit, dark, dark_start, dark_steps)
-    rob["dark_start_s"] = dark_start * trainer.env.control_period
-    rob["dark_seconds"] = dark_steps * trainer.env.control_period
+    rob["dark_start_s"] = dark_start * run["control_period"]
+    rob["dark_seconds"] = dark_steps * run["control_period"]
     _write_json(os.path.join(out, "robustness.json"), rob)
     tested = np.flatnonzero(dark["live"][seed_index, :, dark_start])[:6]
     figures.lights_off_trajectories(
-        os.path.join(out, "robustness.png"), trainer.env.spec, trainer.env.config.reach_distance, lit, dark,
+        os.path.join(out, "robustness.png"), run["arena"], run["reach_distance"], lit, dark,
         seed_index, tested, title=f"{title}: lights off {rob['dark_start_s']:.1f}-"
                                   f"{rob['dark_start_s'] + rob['dark_seconds']:.1f} s (seed {seed_index})")
 
@@ -173,12 +151,8 @@ def analyze_run(run_dir: str, episodes: int = 32, seed_index: int = 0, lights_of
     else:
         figures.pca_variance(os.path.join(out, "pca_variance.png"), ratios, k, variance_threshold, title=title)
         live = lit["live"][seed_index]
-        targets = lit["target"][seed_index][live] if trainer.env.num_targets > 1 else None
+        targets = lit["target"][seed_index][live] if run["num_targets"] > 1 else None
         _tsne_figures(out, states, dict(zip(truth_names, truth.T)), targets, title, tsne_points, rollout_seed, log)
-    episodes_csv = os.path.join(run_dir, "episodes.csv")
-    if os.path.isfile(episodes_csv):
-        learning_curves(episodes_csv, os.path.join(out, "learning_curves.png"), title=title)
-
     return _json_safe({**metrics_json, "explained_variance_ratio": ratios,
                        "correlations": {c: dict(zip(truth_names, corr[i])) for i, c in enumerate(components)},
                        "robustness": rob, "out": out})

@@ -1,4 +1,4 @@
-"""The lights-off test (SPEC §4.8): the camera is dark for a window of steps mid-episode.
+"""The lights-off test (the paper's robustness test): the camera is dark for a window of steps mid-episode.
 
 Both rollouts start from the same states (same key); they are identical until the lights
 go off, so the episodes still running then ("tested") are the same in both, and the

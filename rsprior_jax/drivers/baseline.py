@@ -8,7 +8,9 @@ non-batched simulator would run it, and is what the batched JAX env is benchmark
   substep); the ``physics`` option is ignored (the kinematic backend is the same motion);
 - LiDAR and camera: one ``mujoco.mj_ray`` call per beam and per pixel, with the same
   geomgroup masks, robot-body exclusion and shading rule as ``rsprior_jax.sim.sensors``;
-- crash check, reward, step limit and auto-reset as in ``NavEnv.step``.
+- the action table (``robot.action_command``), the crash test (``sensors.footprint_crash``)
+  and the reward (``envs.rewards.shaped_reward``) are the core's own functions, jitted once
+  and called per step, so the baseline cannot drift from the env it is measured against.
 
 Random draws (start pose, target, LiDAR noise) use a NumPy generator, so episodes are not
 the same as the JAX env's for a given seed; everything deterministic matches (tested).
@@ -20,10 +22,13 @@ from __future__ import annotations
 
 import time
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 
 from rsprior_jax import envs
+from rsprior_jax.envs.rewards import shaped_reward
 from rsprior_jax.sim import robot, sensors
 from rsprior_jax.sim.arena import load_arena
 
@@ -34,40 +39,23 @@ def _rot_z(yaw):
 
 
 def action_commands(action_table) -> np.ndarray:
-    """[A, 2] (v, w) per action after the wheel-speed limits (NumPy ``robot.action_command``)."""
-    table = np.asarray(action_table, np.float64)
-    v, w = table[:, 0], table[:, 1]
-    left = np.clip((v - 0.5 * w * robot.WHEEL_SEPARATION) / robot.WHEEL_RADIUS, -robot.MAX_WHEEL_SPEED, robot.MAX_WHEEL_SPEED)
-    right = np.clip((v + 0.5 * w * robot.WHEEL_SEPARATION) / robot.WHEEL_RADIUS, -robot.MAX_WHEEL_SPEED, robot.MAX_WHEEL_SPEED)
-    return np.stack([0.5 * robot.WHEEL_RADIUS * (left + right),
-                     robot.WHEEL_RADIUS * (right - left) / robot.WHEEL_SEPARATION], -1)
+    """[A, 2] (v, w) per action after the wheel-speed limits (``robot.action_command`` of every action)."""
+    command = jax.vmap(lambda a: jnp.stack(robot.action_command(a, action_table)))
+    return np.asarray(command(jnp.arange(len(action_table))), np.float64)
 
 
-def shaped_reward(kind, distance, heading_error, reached, crashed, r_reached, r_crashed, eta_distance, eta_orientation):
-    """NumPy port of ``rsprior_jax.envs.rewards.shaped_reward`` (scalars)."""
-    if kind == "distance":
-        shaped = 1.0 - np.exp(eta_distance * distance)
-    elif kind == "orientation":
-        shaped = 1.0 - np.exp(eta_orientation * abs(heading_error))
-    else:
-        raise ValueError(f"reward kind {kind!r} is unknown; use one of ('distance', 'orientation').")
-    return float(r_reached if reached else r_crashed if crashed else shaped)
+def transition_judge(spec, config):
+    """Jitted ``(pose [3], distance, heading_error) -> (crashed, reached, reward)``: ``NavEnv.step``'s rule."""
+    c = config
 
+    def judge(pose, distance, heading_error):
+        crashed = sensors.footprint_crash(spec, pose, c.crash_margin)
+        reached = (distance <= c.reach_distance) & ~crashed
+        reward = shaped_reward(c.reward, distance, heading_error, reached, crashed, c.r_reached, c.r_crashed,
+                               c.eta_distance, c.eta_orientation)
+        return crashed, reached, reward
 
-def footprint_crash(spec, pose, margin) -> bool:
-    """NumPy port of ``sensors.footprint_crash`` (separating-axis test against every box)."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    rot = np.array([[c, -s], [s, c]])
-    center = np.asarray(pose[:2], np.float64) + rot @ spec.footprint_offset
-    oyaw = spec.obstacle_yaw.astype(np.float64)
-    orot = np.stack([np.stack([np.cos(oyaw), -np.sin(oyaw)], -1),
-                     np.stack([np.sin(oyaw), np.cos(oyaw)], -1)], -2)  # [K, 2, 2]
-    axes = np.concatenate([np.broadcast_to(rot.T, orot.shape), np.swapaxes(orot, -1, -2)], -2)  # [K, 4, 2]
-    delta = spec.obstacle_center - center
-    proj_r = np.abs(np.einsum("kad,de->kae", axes, rot)) @ spec.footprint_half
-    proj_o = np.einsum("kae,ke->ka", np.abs(np.einsum("kad,kde->kae", axes, orot)), spec.obstacle_half)
-    gap = np.abs(np.einsum("kad,kd->ka", axes, delta)) - proj_r - proj_o
-    return bool(np.any(np.all(gap <= margin, axis=-1)))
+    return jax.jit(judge)
 
 
 class SequentialNavEnv:
@@ -84,6 +72,7 @@ class SequentialNavEnv:
         mujoco.mj_forward(m, self.data)
         self.ctrl_low, self.ctrl_high = m.actuator_ctrlrange[:, 0].copy(), m.actuator_ctrlrange[:, 1].copy()
         self.commands = action_commands(c.action_table)
+        self._judge = transition_judge(spec, c)
         self._beams = sensors.lidar_directions(c.n_beams).astype(np.float64)
         self._pixels = sensors.camera_directions(c.camera_width, c.camera_height, c.camera_fov).astype(np.float64)
         self._lidar_groups = np.asarray(spec.obstacle_groups, np.uint8)
@@ -228,10 +217,8 @@ class SequentialNavEnv:
         qpos[2] = np.mod(qpos[2] + np.pi, 2 * np.pi) - np.pi
         self.qpos, self.qvel = qpos, qvel
         distance, heading_error = self._geometry(qpos)
-        crashed = footprint_crash(self.spec, qpos, c.crash_margin)
-        reached = distance <= c.reach_distance and not crashed
-        reward = shaped_reward(c.reward, distance, heading_error, reached, crashed, c.r_reached, c.r_crashed,
-                               c.eta_distance, c.eta_orientation)
+        crashed, reached, reward = (x.item() for x in jax.device_get(
+            self._judge(qpos.astype(np.float32), np.float32(distance), np.float32(heading_error))))
         terminated = crashed or reached
         self.step_count += 1
         self.episode_return += reward
@@ -263,41 +250,43 @@ class SequentialLearner:
     """The training loop the classic way, for the benchmark's baseline.
 
     One ``SequentialNavEnv`` (CPU MuJoCo, Python loops over beams and pixels), a NumPy
-    replay, and the trainer's State-Net and Q-Net with the same sizes and default
-    hyperparameters: per env step one jitted forward pass for the epsilon-greedy action, and
-    jitted DDQN updates on minibatches gathered from the NumPy replay at the trainer's ratio
-    (``updates_per_step`` per ``num_envs`` transitions). The State-Net update (prior loss,
-    ``state_update_steps`` jitted steps on consecutive replay pairs) is timed apart by
+    replay, and the trainer's State-Net, Q-Net and State-Net loss (``make_train(config)``)
+    with its default hyperparameters (or ``hypers``): per env step one jitted forward pass for the
+    epsilon-greedy action, and jitted DDQN updates (``ddqn.double_q_target``, ``ddqn.td_loss``)
+    on minibatches gathered from the NumPy replay at the trainer's ratio (``updates_per_step``
+    per ``num_envs`` transitions). The State-Net update (``state_update_steps`` jitted steps
+    of the trainer's ``state_loss`` on consecutive replay pairs) is timed apart by
     :meth:`time_state_update` and amortised by the caller at the trainer's schedule.
     """
 
-    def __init__(self, config, seed: int = 0):
-        import jax
+    def __init__(self, config, seed: int = 0, hypers: dict | None = None):
         import optax
 
-        from rsprior_jax import ddqn, priors
-        from rsprior_jax.networks import QNet, StateNet
+        from rsprior_jax import ddqn
+        from rsprior_jax import config as C
+        from rsprior_jax.train import make_train
 
         self.config, self.env = config, SequentialNavEnv(config.env, **dict(config.env_overrides))
         self.rng = np.random.default_rng(seed)
         obs, _ = self.env.reset(seed=seed)
-        state_net = StateNet(config.state_dim, config.modality, config.hidden)
-        q_net = QNet(self.env.num_actions, tuple(config.q_hidden))
+        trainer = make_train(config.replace(num_seeds=1))
+        state_net, q_net, state_loss = trainer.state_net, trainer.q_net, trainer.state_loss
         k_s, k_q = jax.random.split(jax.random.PRNGKey(seed))
         cam, lid = obs["camera"][None], obs["lidar"][None]
         self.s_params = state_net.init(k_s, cam, lid)
         self.q_params = q_net.init(k_q, state_net.apply(self.s_params, cam, lid))
         self.q_target = self.q_params
-        from rsprior_jax.config import hypers
-
-        h = hypers()  # the defaults the trainer uses
-        tx = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(float(h["lr_q"])))
-        self.q_opt, self.s_opt = tx.init(self.q_params), tx.init(self.s_params)
+        h = C.hypers() if hypers is None else hypers  # default: the trainer's defaults
+        adam = lambda lr: optax.chain(optax.clip_by_global_norm(10.0), optax.adam(float(lr)))  # as the trainer's
+        q_tx, s_tx = adam(h["lr_q"]), adam(h["lr_state"])
+        self.q_opt, self.s_opt = q_tx.init(self.q_params), s_tx.init(self.s_params)
         cap = config.buffer_capacity
-        self.replay = {"camera": np.zeros((cap, *cam.shape[1:]), np.uint8), "lidar": np.zeros((cap, lid.shape[1]), np.float32),
+        self.replay = {"camera": np.zeros((cap, *cam.shape[1:]), np.uint8),
+                       "lidar": np.zeros((cap, lid.shape[1]), np.float32),
                        "next_camera": np.zeros((cap, *cam.shape[1:]), np.uint8),
                        "next_lidar": np.zeros((cap, lid.shape[1]), np.float32), "action": np.zeros(cap, np.int32),
-                       "reward": np.zeros(cap, np.float32), "terminated": np.zeros(cap, bool), "done": np.zeros(cap, bool)}
+                       "reward": np.zeros(cap, np.float32), "terminated": np.zeros(cap, bool),
+                       "truncated": np.zeros(cap, bool), "target": np.zeros((cap, 2), np.float32)}
         self.size = self.head = self.updates = 0
         self.owed = 0.0
         self.obs, self.episode_lengths = obs, []
@@ -309,23 +298,26 @@ class SequentialLearner:
         @jax.jit
         def q_update(q_params, q_target, q_opt, s_params, b):
             def loss_fn(p):
-                s, s2 = state_net.apply(s_params, b["camera"], b["lidar"]), state_net.apply(s_params, b["next_camera"], b["next_lidar"])
+                s = state_net.apply(s_params, b["camera"], b["lidar"])
+                s2 = state_net.apply(s_params, b["next_camera"], b["next_lidar"])
                 target = ddqn.double_q_target(jax.lax.stop_gradient(q_net.apply(p, s2)), q_net.apply(q_target, s2),
                                               b["reward"], b["terminated"], h["gamma"])
                 return ddqn.td_loss(q_net.apply(p, s), b["action"], target, h["huber_delta"])[0]
             grads = jax.grad(loss_fn)(q_params)
-            updates, q_opt = tx.update(grads, q_opt, q_params)
+            updates, q_opt = q_tx.update(grads, q_opt, q_params)
             return optax.apply_updates(q_params, updates), q_opt
+
+        def as_transitions(b):
+            """NumPy replay rows -> the trainer's transition layout (what ``state_loss`` reads)."""
+            return {"obs": {"camera": b["camera"], "lidar": b["lidar"]},
+                    "next_obs": {"camera": b["next_camera"], "lidar": b["next_lidar"]},
+                    **{k: b[k] for k in ("action", "reward", "terminated", "truncated", "target")}}
 
         @jax.jit
         def s_update(s_params, s_opt, first, second):
-            def loss_fn(p):
-                s, s2 = state_net.apply(p, first["camera"], first["lidar"]), state_net.apply(p, first["next_camera"], first["next_lidar"])
-                losses = priors.prior_losses(s, s2, first["reward"], second["reward"], first["action"], ~first["done"],
-                                             config.prior_kind, h["reward_change_tol"], h["reward_diff_tol"])
-                return priors.total_loss(losses, {k: h[k] for k in priors.DEFAULT_WEIGHTS}, p)[0]
-            grads = jax.grad(loss_fn)(s_params)
-            updates, s_opt = tx.update(grads, s_opt, s_params)
+            batch = (as_transitions(first), as_transitions(second))
+            grads = jax.grad(lambda p: state_loss(p, batch, h)[0])(s_params)
+            updates, s_opt = s_tx.update(grads, s_opt, s_params)
             return optax.apply_updates(s_params, updates), s_opt
 
         self._act, self._q_update, self._s_update = act, q_update, s_update
@@ -335,16 +327,16 @@ class SequentialLearner:
 
     def step(self, eps: float = 0.1):
         """One env step: act, simulate, store, and the DDQN updates it is owed once a batch is stored."""
-        import jax
-
         q = np.asarray(self._act(self.s_params, self.q_params, self.obs["camera"][None], self.obs["lidar"][None]))
         action = int(self.rng.integers(len(q))) if self.rng.random() < eps else int(np.argmax(q))
+        target = self.env.target.copy()  # the episode's target (a reset in the step draws the next one)
         obs, reward, terminated, truncated, info = self.env.step(action)
         h = self.head
         next_obs = info["next_obs"]
-        for k, v in (("camera", self.obs["camera"]), ("lidar", self.obs["lidar"]), ("next_camera", next_obs["camera"]),
-                     ("next_lidar", next_obs["lidar"]), ("action", action), ("reward", reward),
-                     ("terminated", terminated), ("done", terminated or truncated)):
+        for k, v in (("camera", self.obs["camera"]), ("lidar", self.obs["lidar"]),
+                     ("next_camera", next_obs["camera"]), ("next_lidar", next_obs["lidar"]), ("action", action),
+                     ("reward", reward), ("terminated", terminated), ("truncated", truncated),
+                     ("target", target)):
             self.replay[k][h] = v
         self.head, self.size = (h + 1) % self.config.buffer_capacity, min(self.size + 1, self.config.buffer_capacity)
         if terminated or truncated:
@@ -365,8 +357,6 @@ class SequentialLearner:
 
     def time_state_update(self) -> float:
         """Seconds for one State-Net update (``state_update_steps`` prior-loss steps) on the replay."""
-        import jax
-
         n, B = self.size, min(self.config.state_batch_size, max(self.size - 1, 1))
         idx = self.rng.integers(max(n - 1, 1), size=B)
         first, second = self._batch(idx), self._batch(idx + 1)

@@ -8,7 +8,7 @@ import os
 import jax
 import numpy as np
 
-from rsprior_jax.runner import _atomic_write, _csv_text
+from rsprior_jax.rundir import atomic_write, csv_text
 
 # chunk: the first run of the chunk a run was trained in; chunk_wall_s: that chunk's wall time
 # (compile included); wall_s_per_run: chunk_wall_s over the chunk's real (unpadded) runs.
@@ -26,7 +26,7 @@ def write_report(sweep, out: str, heatmap_axes: tuple[str, str] | None = None) -
             res = json.load(f)
         rows.append({**{n: res["hypers"][n] for n in names}, **{c: res[c] for c in RESULT_COLUMNS}})
     columns = (*names, *RESULT_COLUMNS)
-    _atomic_write(os.path.join(out, "results.csv"), _csv_text(columns, [[row[c] for c in columns] for row in rows]))
+    atomic_write(os.path.join(out, "results.csv"), csv_text(columns, [[row[c] for c in columns] for row in rows]))
 
     points = sweep.points
     stats = []
@@ -34,27 +34,28 @@ def write_report(sweep, out: str, heatmap_axes: tuple[str, str] | None = None) -
         mine = [row for row in rows if row["point"] == p]
         agg = {k: (float(np.mean([m[k] for m in mine])), float(np.std([m[k] for m in mine])))
                for k in ("success_rate", "crash_ratio", "mean_return", "return_auc")}
-        stats.append((p, point, agg, sum(m["diverged"] for m in mine)))
+        stats.append({"point": point, "agg": agg, "diverged": sum(m["diverged"] for m in mine)})
     finite = lambda x, bad: x if x == x else bad  # a point without episodes (NaN) ranks last
-    ranked = sorted(stats, key=lambda s: (s[3] > 0, -finite(s[2]["success_rate"][0], -1.0),
-                                          finite(s[2]["crash_ratio"][0], 2.0), -finite(s[2]["return_auc"][0], -1e30)))
+    ranked = sorted(stats, key=lambda s: (s["diverged"] > 0, -finite(s["agg"]["success_rate"][0], -1.0),
+                                          finite(s["agg"]["crash_ratio"][0], 2.0),
+                                          -finite(s["agg"]["return_auc"][0], -1e30)))
     fmt = lambda ms: f"{ms[0]:.3f} +- {ms[1]:.3f}"
     lines = [f"# Sweep on {sweep.config.env}: {len(points)} grid points x {sweep.seeds} seeds", "",
              f"Ranked by mean success rate over each run's last {WINDOW} training episodes (ties: lower crash ratio, "
-             "higher return AUC; points with a diverged run last); +- is the std over seeds. Return AUC is the mean episode return over all of a "
-             "run's training episodes.", "",
+             "higher return AUC; points with a diverged run last); +- is the std over seeds. Return AUC is the mean "
+             "episode return over all of a run's training episodes.", "",
              "| rank | " + " | ".join(names) + " | success | crash | return (last) | return AUC | diverged |",
              "| ---: | " + " | ".join("---:" for _ in names) + " | ---: | ---: | ---: | ---: | ---: |"]
-    for rank, (p, point, agg, div) in enumerate(ranked, 1):
-        lines.append(f"| {rank} | " + " | ".join(f"{point[n]:g}" for n in names) + " | " +
-                     " | ".join(fmt(agg[k]) for k in ("success_rate", "crash_ratio", "mean_return", "return_auc")) +
-                     f" | {div} |")
-    best = ranked[0][1]
+    for rank, st in enumerate(ranked, 1):
+        lines.append(f"| {rank} | " + " | ".join(f"{st['point'][n]:g}" for n in names) + " | " +
+                     " | ".join(fmt(st["agg"][k]) for k in ("success_rate", "crash_ratio", "mean_return", "return_auc"))
+                     + f" | {st['diverged']} |")
+    best = ranked[0]["point"]
     lines += ["", "Best weights: " + ", ".join(f"{n}={best[n]:g}" for n in names) +
-              f" (success {fmt(ranked[0][2]['success_rate'])}).",
+              f" (success {fmt(ranked[0]['agg']['success_rate'])}).",
               "", f"Wall time: {sum({row['chunk']: row['chunk_wall_s'] for row in rows}.values()):.1f} s of chunk time on "
               f"{jax.device_count()} x {jax.devices()[0].device_kind}."]
-    _atomic_write(os.path.join(out, "summary.md"), "\n".join(lines) + "\n")
+    atomic_write(os.path.join(out, "summary.md"), "\n".join(lines) + "\n")
     _heatmap(sweep, stats, os.path.join(out, "heatmap.png"), heatmap_axes)
     return rows
 
@@ -76,7 +77,8 @@ def _heatmap(sweep, stats, png, axes=None):
         z = np.zeros((len(ys), len(xs)))
         for i, yv in enumerate(ys):
             for j, xv in enumerate(xs):
-                z[i, j] = np.mean([a["success_rate"][0] for _, pt, a, _ in stats if pt[axes[0]] == xv and pt[axes[1]] == yv])
+                z[i, j] = np.mean([st["agg"]["success_rate"][0] for st in stats
+                                   if st["point"][axes[0]] == xv and st["point"][axes[1]] == yv])
         im = ax.imshow(z, origin="lower", cmap="viridis", vmin=0, vmax=1, aspect="auto")
         ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs])
         ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys])
@@ -89,7 +91,7 @@ def _heatmap(sweep, stats, png, axes=None):
     else:
         name = axes[0] if axes else next(iter(sweep.grid))
         vals = sweep.grid[name]
-        means = [np.mean([a["success_rate"][0] for _, pt, a, _ in stats if pt[name] == v]) for v in vals]
+        means = [np.mean([st["agg"]["success_rate"][0] for st in stats if st["point"][name] == v]) for v in vals]
         ax.bar([f"{v:g}" for v in vals], means)
         ax.set_xlabel(name)
         ax.set_ylabel(f"success rate (last {WINDOW} episodes)")

@@ -1,6 +1,6 @@
 """Export one trained run's State-Net + Q-Net to a portable policy file (format: ``rsprior_jax.policy``).
 
->>> from rsprior_jax import export
+>>> from rsprior_jax.drivers import export
 >>> export.export("runs/env4/20250101-120000", "env4_policy.npz", seed_index=0)
 
 or ``python -m rsprior_jax export RUN_DIR OUT_FILE [--seed-index I]``.
@@ -15,7 +15,7 @@ import flax
 import jax
 import numpy as np
 
-from rsprior_jax import policy
+from rsprior_jax import policy, rundir
 from rsprior_jax.config import TrainConfig
 from rsprior_jax.envs import NavEnv
 from rsprior_jax.sim import sensors
@@ -61,12 +61,10 @@ def export_run(trainer, runs, seed_index: int, out_file: str, **provenance) -> d
 
 def export(run_dir: str, out_file: str, seed_index: int = 0) -> dict:
     """Restore run folder ``run_dir`` (its latest checkpoint) and write seed ``seed_index``'s policy to ``out_file``."""
-    from rsprior_jax import runner
-
     if not os.path.isfile(os.path.join(run_dir, "config.json")):
         raise ValueError(f"{run_dir!r} is not a run folder: it holds no config.json.")
-    num_seeds = runner.load_config(run_dir)[0].num_seeds
+    num_seeds = rundir.load_config(run_dir)[0].num_seeds
     _check_seed_index(seed_index, num_seeds)
-    trainer, runs, _, hypers, seed = runner.load_run(run_dir)
+    trainer, runs, _, hypers, seed = rundir.load_run(run_dir)
     return export_run(trainer, runs, seed_index, out_file, source_run=os.path.abspath(run_dir), seed=seed,
                       hypers=hypers)

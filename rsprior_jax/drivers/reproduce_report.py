@@ -13,7 +13,8 @@ import os
 
 import numpy as np
 
-from rsprior_jax import config as C
+from rsprior_jax import rundir
+from rsprior_jax.drivers import experiments as X
 
 # Studies whose runs get the representation analysis (PCA, t-SNE, GTC, KNN-MSE, robustness).
 ANALYSED = ("baselines", "arenas", "rewards", "multi_target", "robustness", "state_dim", "modalities", "priors")
@@ -27,14 +28,12 @@ def unchanged(prev: dict, name: str, result: dict) -> bool:
 
 def write_summary(out, results, analyses, transfer, alias, args, sitting, prev) -> list:
     """``out/summary.json``: this call's entries over the earlier sittings' ones; returns the sittings' records."""
-    from rsprior_jax.runner import _atomic_write
-
     still = lambda name: name not in results or unchanged(prev, name, results[name])
     kept = {k: v for k, v in prev.get("analyses", {}).items() if still(k)}
     old = prev.get("transfer") or {}
     old_transfer = old if old.get("run") and still(old["run"]) else None  # one without its run's name is not kept
     sittings = prev.get("sittings", []) + [sitting]
-    _atomic_write(os.path.join(out, "summary.json"), json.dumps(
+    rundir.atomic_write(os.path.join(out, "summary.json"), json.dumps(
         {"results": {**prev.get("results", {}), **results}, "analyses": {**kept, **analyses},
          "transfer": transfer or old_transfer, "alias": {**prev.get("alias", {}), **alias}, "sittings": sittings,
          "wall_s": sitting["wall_s"], "device": sitting["device"], "preset": args.preset, "seed": args.seed,
@@ -54,8 +53,7 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, s
     ``results``/``analyses`` hold every run (and analysed run) of ``runs``; ``sittings`` are
     ``summary.json``'s records of the calls that made them, this one last.
     """
-    from rsprior_jax import plots
-    from rsprior_jax.runner import _atomic_write
+    from rsprior_jax.drivers import plots
 
     fig_dir = os.path.join(out, "figures")
     os.makedirs(fig_dir, exist_ok=True)
@@ -72,23 +70,23 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, s
              + "Success and crash are over each seed's last 100 training episodes (epsilon-greedy); "
              "'greedy' is the final evaluation; return AUC is the mean episode return over all training episodes; "
              "+- is the std over seeds.", "",
-             f"Studies: {', '.join(studies)} ({len(studies)} of {len(C.STUDIES)}; the others: "
-             f"{', '.join(s for s in C.STUDIES if s not in studies) or 'none'}).", ""]
+             f"Studies: {', '.join(studies)} ({len(studies)} of {len(X.STUDIES)}; the others: "
+             f"{', '.join(s for s in X.STUDIES if s not in studies) or 'none'}).", ""]
     for study in studies:
-        names = C.STUDIES[study]
+        names = X.STUDIES[study]
         lines += [f"## {study}", "", "| experiment | about | success | crash | return AUC | greedy success | greedy crash | wall s |",
                   "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
         for name in names:
             r = results[alias[name]]
-            lines.append(f"| {name}{'' if alias[name] == name else f' (= {alias[name]})'} | {C.EXPERIMENTS[name]['about']} | "
+            lines.append(f"| {name}{'' if alias[name] == name else f' (= {alias[name]})'} | {X.EXPERIMENTS[name]['about']} | "
                          f"{_ms(r['last_success'])} | {_ms(r['last_crash'])} | {_ms(r['return_auc'], 1)} | "
                          f"{_ms(r['eval_success'])} | {_ms(r['eval_crash'])} | {r['wall_s']:.0f} |")
-        curves = {name: os.path.join(args.runs_dir, alias[name], "episodes.csv") for name in names}
+        curves = {name: rundir.read_episodes(os.path.join(args.runs_dir, alias[name])) for name in names}
         png = f"{study}_curves.png"
         plots.compare_curves(curves, os.path.join(fig_dir, png), title=study)
         lines += ["", f"![{study} learning curves](figures/{png})", ""]
         if study == "state_dim":
-            dims = [C.experiment(n, args.preset)[0].state_dim for n in names]
+            dims = [X.experiment(n, args.preset)[0].state_dim for n in names]
             crash = [results[alias[n]]["last_crash"] for n in names]
             plots.errorbar_plot(dims, [np.mean(c) for c in crash], [np.std(c) for c in crash],
                                 os.path.join(fig_dir, "crash_vs_state_dim.png"), "state dimension n",
@@ -129,10 +127,10 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, s
     cfg_dir = os.path.join(out, "configs")
     os.makedirs(cfg_dir, exist_ok=True)
     for name, (cfg, hyp, about) in runs.items():
-        _atomic_write(os.path.join(cfg_dir, f"{name}.json"), json.dumps(
+        rundir.atomic_write(os.path.join(cfg_dir, f"{name}.json"), json.dumps(
             {"about": about, "config": dataclasses.asdict(cfg), "hypers": {k: float(v) for k, v in hyp.items()}},
             indent=2, default=str))
-    _atomic_write(os.path.join(out, "REPORT.md"), "\n".join(lines) + "\n")
+    rundir.atomic_write(os.path.join(out, "REPORT.md"), "\n".join(lines) + "\n")
 def _corr_text(a, top=2):
     parts = []
     for pc, row in list(a.get("correlations", {}).items())[:max(1, a["n_components"])]:

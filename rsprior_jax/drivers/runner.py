@@ -1,0 +1,144 @@
+"""``train``: a run folder (``rsprior_jax.rundir``) trained by the driver loop (``loop.run_chunks``).
+
+Between chunks it logs (``metrics.csv``, TensorBoard), shows progress, checks that the
+losses are finite, checkpoints (orbax, atomic) and reacts to SIGINT/SIGTERM by saving and
+stopping. At the end it runs the greedy evaluation and writes the learning curves.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rsprior_jax import config as C
+from rsprior_jax import rundir
+from rsprior_jax.drivers.loop import budget_reached, run_chunks
+from rsprior_jax.rundir import LOSS_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, TrainingError, atomic_write, csv_text
+from rsprior_jax.train import PRIOR_TERMS, chunk_limit, init_args, make_train
+
+__all__ = ["train", "TrainingError", "METRIC_COLUMNS", "TIMING_COLUMNS"]
+
+
+def _row(chunk, runs, m, num_envs) -> dict:
+    """One ``metrics.csv`` row {column: value} from a chunk's metrics (pooled over runs)."""
+    m = jax.tree_util.tree_map(np.asarray, m)
+    done = m["episodes_done"].sum()
+    safe = lambda x: float(x / done) if done else float("nan")
+    row = {"chunk": chunk, "env_steps": int(np.asarray(runs.env_steps).max()) * num_envs,
+           "episodes": float(np.asarray(runs.episodes).mean()), "mean_return": safe(m["return_sum"].sum()),
+           "success_rate": safe(m["reached_sum"].sum()), "crash_ratio": safe(m["crashed_sum"].sum()),
+           "td_loss": float(m["td_loss_sum"].sum() / max(m["td_updates"].sum(), 1))}
+    row.update({column: float(m["prior_terms"][term].mean()) for column, term in zip(LOSS_COLUMNS[1:], PRIOR_TERMS)})
+    row["state_updates"] = float(np.asarray(runs.state_updates).mean())
+    return row
+
+
+def _check_finite(chunk, m, runs):
+    m = jax.tree_util.tree_map(np.asarray, m)
+    if not np.all(np.isfinite(m["td_loss_sum"])):
+        return f"the TD loss became non-finite in chunk {chunk}"
+    for k, v in m["prior_terms"].items():
+        if not np.all(np.isfinite(v)):
+            return f"the prior loss term {k!r} became non-finite in chunk {chunk}"
+    for name in ("q_params", "s_params"):
+        leaves = jax.tree_util.tree_leaves(getattr(runs, name))
+        if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
+            return f"parameters {name} became non-finite in chunk {chunk}"
+    return None
+
+
+def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int = 0, resume: bool = False,
+          overwrite: bool = False, progress: bool = True, checkpoint_every_s: float = 120.0,
+          max_chunks: int | None = None, log=print, keep_checkpoints: int = 2, should_stop=None) -> dict:
+    """Train ``config.num_seeds`` runs into folder `out`; returns the final summary.
+
+    ``max_chunks`` stops early (after saving a checkpoint), as an interruption would; so does
+    ``should_stop()`` returning True after a chunk (a caller's own stop request, e.g. a signal
+    that came before this function took over SIGINT/SIGTERM).
+    ``keep_checkpoints`` is how many checkpoints stay on disk (each holds the replay).
+    """
+    import orbax.checkpoint as ocp
+    from tensorboardX import SummaryWriter
+    from tqdm import tqdm
+
+    rundir.prepare_folder(out, resume, overwrite)
+    if resume:
+        config, hypers, seed = rundir.load_config(out)
+    else:
+        rundir.save_config(out, config, hypers, seed)
+    trainer = make_train(config)
+    runs = trainer.init(*init_args(config, hypers, seed))
+    ckpt_dir = os.path.abspath(os.path.join(out, "checkpoints"))
+    manager = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(max_to_keep=keep_checkpoints,
+                                                                                    create=True))
+    metrics_csv, timing_csv = os.path.join(out, "metrics.csv"), os.path.join(out, "timing.csv")
+    rows, timing, start = [], [], 0
+    if resume and manager.latest_step() is not None:
+        start = manager.latest_step()
+        abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, runs)
+        runs = manager.restore(start, args=ocp.args.StandardRestore(abstract))
+        rows = rundir.read_rows(metrics_csv, upto=start)
+        timing = rundir.read_rows(timing_csv, upto=start) if os.path.isfile(timing_csv) else []
+        log(f"resumed {out} at chunk {start} ({int(np.asarray(runs.episodes).min())} episodes)")
+
+    steps_per_chunk = config.chunk_steps * config.num_envs * config.num_seeds
+    writer = SummaryWriter(os.path.join(out, "tb"))
+    bar = tqdm(total=config.episodes, initial=int(np.asarray(runs.episodes).min()), desc=f"{config.env} episodes",
+               disable=not progress, unit="ep", dynamic_ncols=True)
+
+    def save(step, runs):
+        if step in manager.all_steps():  # already saved (a timed save on the last chunk, or a resumed finished run)
+            return
+        manager.save(step, args=ocp.args.StandardSave(runs), force=True)
+        manager.wait_until_finished()
+
+    def on_chunk(chunk, runs, m, seconds):
+        fault = _check_finite(chunk, m, runs)
+        if fault:
+            atomic_write(metrics_csv, csv_text(METRIC_COLUMNS, rows))
+            raise TrainingError(f"{fault}; stopped. The last good checkpoint is kept in {ckpt_dir}.")
+        row = _row(chunk, runs, m, config.num_envs)
+        rows.append([row[c] for c in METRIC_COLUMNS])
+        timing.append([chunk, row["env_steps"], seconds, steps_per_chunk / seconds])
+        for name in METRIC_COLUMNS[1:]:
+            value = row[name]
+            if value == value:
+                writer.add_scalar(f"{'losses' if name in LOSS_COLUMNS else 'charts'}/{name}", value, row["env_steps"])
+        atomic_write(metrics_csv, csv_text(METRIC_COLUMNS, rows))
+        atomic_write(timing_csv, csv_text(TIMING_COLUMNS, timing))
+        writer.add_scalar("charts/env_steps_per_s", steps_per_chunk / seconds, row["env_steps"])
+        bar.n = int(np.asarray(runs.episodes).min())
+        bar.set_postfix(success=f"{row['success_rate']:.2f}", crash=f"{row['crash_ratio']:.2f}",
+                        sps=f"{steps_per_chunk / seconds:.0f}")
+        bar.refresh()
+
+    try:
+        result = run_chunks(trainer.chunk, runs, on_chunk, should_stop, done=budget_reached(config.episodes),
+                            limit=chunk_limit(config, trainer.env.config.max_steps), start=start,
+                            max_chunks=max_chunks, checkpoint=save,
+                            checkpoint_every_s=checkpoint_every_s)
+    finally:
+        bar.close()
+        writer.close()
+    runs, chunk = result.runs, result.chunk
+
+    log_arrays, n = rundir.episode_log(runs)
+    atomic_write(os.path.join(out, "episodes.csv"), csv_text(rundir.EPISODE_COLUMNS, rundir.episodes_table(log_arrays, n)))
+    if result.stopped is not None:
+        why = {"max_chunks": "chunk limit", "request": "stop request"}.get(result.stopped, f"signal {result.stopped}")
+        log(f"stopped at chunk {chunk} ({why}); continue with --resume {out}")
+        return {"stopped": True, "chunk": chunk}
+    save(chunk, runs)
+    ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), trainer.evaluate(runs, jax.random.PRNGKey(seed + 1)))
+    summary = rundir.summarize_log(log_arrays, n)
+    summary.update(ev)
+    summary["eval_success_mean"] = float(np.mean(ev["eval_success"]))
+    summary["eval_crash_mean"] = float(np.mean(ev["eval_crash"]))
+    atomic_write(os.path.join(out, "eval.json"), json.dumps(summary, indent=2))
+    from rsprior_jax.drivers.plots import learning_curves
+    learning_curves(log_arrays, n, os.path.join(out, "curves.png"), title=f"{config.env} ({config.representation})")
+    return summary

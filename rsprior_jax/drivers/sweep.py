@@ -1,0 +1,390 @@
+"""Grid search over dynamic hyperparameters (the prior-loss weights, or any of ``DEFAULT_HYPERS``).
+
+    python -m rsprior_jax.sweep --env env1 --preset tiny --seeds 3 --out DIR \\
+        --grid 'w_temporal=1,3 w_proportionality=5,15 w_causality=5,15 w_repeatability=5,15 w_reg=3'
+
+Every (grid point, seed) is one run of the training program. The runs are trained as one
+compiled program: the hyperparameters are dynamic arguments with a leading run axis, so a
+chunk of runs is one ``vmap`` and the grid never recompiles. Runs are split into chunks that
+fit device memory (size from the state's exact byte count, overridable), and each chunk's
+run axis is sharded over all devices (``shard_map`` over a 1-D ``Mesh``; every device trains
+its own runs, no communication). Several hosts join through ``jax.distributed``
+(``--distributed``; the usual coordinator environment variables).
+
+Run r is grid point ``r // seeds`` with seed ``r % seeds``; its key depends on the seed
+index only (``fold_in(PRNGKey(base_seed), seed)``), so the grid points of one seed share
+initialisation and exploration noise (a paired comparison), and a run's results do not
+depend on the chunk it landed in or the number of devices.
+
+Sweep folder::
+
+    sweep.json        the arguments (a rerun must match them; then finished runs are skipped)
+    runs/run_NNNNN.json   one file per finished run (written atomically when its chunk ends)
+    inflight/         orbax checkpoint of the chunk in flight, written on SIGINT/SIGTERM
+    inflight.json     which runs (and chunk size) that checkpoint holds
+    results.csv       one row per (grid point, seed)  (written by sweep_report)
+    summary.md        grid points ranked by mean success (+- std over seeds), best weights named
+    heatmap.png       mean success over two grid axes (other axes averaged)
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import json
+import math
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+from rsprior_jax import config as C
+from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
+from rsprior_jax.drivers.sweep_report import WINDOW, write_report
+from rsprior_jax.rundir import TrainingError, atomic_write, summarize_log
+from rsprior_jax.train import LOG_FIELDS, chunk_limit, make_train
+
+def parse_grid(text: str | list[str]) -> dict[str, list[float]]:
+    """'name=v1,v2 name2=v3' -> {name: [v1, v2], name2: [v3]}; names from ``config.DEFAULT_HYPERS``."""
+    items = " ".join(text).split() if isinstance(text, (list, tuple)) else str(text).split()
+    if not items:
+        raise ValueError("the grid is empty; give it as 'w_causality=5,15 w_repeatability=5,15'.")
+    grid = {}
+    for item in items:
+        name, sep, values = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"grid axis {item!r} must look like name=v1,v2,...")
+        if name not in C.DEFAULT_HYPERS:
+            raise ValueError(f"unknown grid name {name!r}; allowed: {', '.join(C.DEFAULT_HYPERS)}.")
+        if name in grid:
+            raise ValueError(f"grid name {name!r} is given twice.")
+        parts = [v for v in values.split(",") if v.strip()]
+        if not parts:
+            raise ValueError(f"grid axis {name!r} has no values; give them as {name}=v1,v2.")
+        vals = []
+        for v in parts:
+            x = C.parse_value("grid value", name, v, 0.0)
+            if not math.isfinite(x) or x < 0:
+                raise ValueError(f"grid value {name}={v} is invalid; values must be finite numbers >= 0.")
+            vals.append(x)
+        C.hypers(**{name: max(vals)})  # range checks (eps, gamma in [0, 1])
+        grid[name] = vals
+    return grid
+
+
+def grid_points(grid: dict[str, list[float]]) -> list[dict[str, float]]:
+    """The Cartesian product, first axis slowest."""
+    names = list(grid)
+    return [dict(zip(names, combo)) for combo in itertools.product(*(grid[n] for n in names))]
+
+
+def _tree_bytes(tree) -> int:
+    return sum(int(np.prod(x.shape)) * x.dtype.itemsize for x in jax.tree_util.tree_leaves(tree))
+
+
+def bytes_per_run(config: C.TrainConfig) -> int:
+    """Exact size of one run's training state (replay, nets, optimisers, env, log), no compile."""
+    trainer = make_train(config.replace(num_seeds=1))
+    hyp = {k: jax.ShapeDtypeStruct((1,), jnp.float32) for k in C.DEFAULT_HYPERS}
+    keys = jax.ShapeDtypeStruct((1, 2), jnp.uint32)
+    return _tree_bytes(jax.eval_shape(trainer.init, keys, hyp))
+
+
+def device_budget_bytes() -> int:
+    """Memory one device may give the sweep: its allocator limit, or a quarter of host RAM on CPU."""
+    stats = jax.local_devices()[0].memory_stats() or {}
+    if "bytes_limit" in stats:
+        return int(stats["bytes_limit"] - stats.get("bytes_in_use", 0))
+    ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return ram // 4 // max(1, jax.local_device_count())
+
+
+# The live set of a chunk in copies of the state: the donated input and its output share
+# buffers; the replay gathers, the State-Net update's batch and the scan carries add
+# temporaries. XLA's memory analysis of the default preset's chunk on the CPU gives 1.075
+# (578 MiB of state per run, 42 MiB of temporaries); 1.5 leaves room for other backends.
+MEMORY_FACTOR = 1.5
+
+
+def auto_chunk_size(config, total_runs, n_devices, budget=None) -> int:
+    """Runs per chunk: what fits MEMORY_FACTOR x the state on each device, a multiple of n_devices."""
+    per_run = bytes_per_run(config) * MEMORY_FACTOR
+    budget = device_budget_bytes() if budget is None else budget
+    per_device = max(1, int(budget // per_run))
+    need = math.ceil(total_runs / n_devices)
+    return min(per_device, need) * n_devices
+
+
+@dataclasses.dataclass
+class Sweep:
+    """A planned sweep: static config, base hyperparameters, the grid and the seed count."""
+
+    config: C.TrainConfig
+    base_hypers: dict
+    grid: dict
+    seeds: int
+    base_seed: int = 0
+
+    @property
+    def points(self):
+        return grid_points(self.grid)
+
+    @property
+    def num_runs(self):
+        return len(self.points) * self.seeds
+
+    def run_hypers(self, r):
+        return {**{k: float(v) for k, v in self.base_hypers.items()}, **self.points[r // self.seeds]}
+
+    def manifest(self, chunk_size):
+        return {"config": dataclasses.asdict(self.config),
+                "base_hypers": {k: float(v) for k, v in self.base_hypers.items()},
+                "grid": self.grid, "seeds": self.seeds, "base_seed": self.base_seed, "chunk_size": chunk_size}
+
+    def init_args(self, members: list[int]) -> tuple:
+        """``Trainer.init``'s arguments for runs `members` (host arrays): run r's key depends on its seed only."""
+        keys = np.stack([np.asarray(jax.random.fold_in(jax.random.PRNGKey(self.base_seed), r % self.seeds))
+                         for r in members])
+        hyp = {k: np.array([self.run_hypers(r)[k] for r in members], np.float32) for k in C.DEFAULT_HYPERS}
+        return keys, hyp
+
+
+def _mesh():
+    return Mesh(np.array(jax.devices()), ("runs",))
+
+
+def _global(mesh, array):
+    """A host array -> a global array sharded on its leading (run) axis (works on several hosts)."""
+    sharding = NamedSharding(mesh, P("runs"))
+    return jax.make_array_from_callback(array.shape, sharding, lambda idx: array[idx])
+
+
+def _all_hosts_any(flag: bool) -> bool:
+    """True if `flag` is set on any process (so every process takes the same branch)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+        return bool(np.asarray(multihost_utils.process_allgather(np.array(flag))).any())
+    return flag
+
+
+def _to_host(x):
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+        return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+    return np.asarray(x)
+
+
+def _compiled(trainer, mesh):
+    spec = P("runs")
+    init = jax.jit(jax.shard_map(trainer.init, mesh=mesh, in_specs=(spec, spec), out_specs=spec, check_vma=False))
+    chunk = jax.jit(jax.shard_map(trainer.chunk, mesh=mesh, in_specs=(spec,), out_specs=(spec, spec),
+                                  check_vma=False), donate_argnums=0)
+    return init, chunk
+
+
+def run_results(log, episodes, window=WINDOW):
+    """Per-run outcome (results.csv columns) from the episode log {field: [R, budget]} and counts [R]."""
+    summary = summarize_log(log, episodes, window)
+    return [{"success_rate": summary["last_success"][r], "crash_ratio": summary["last_crash"][r],
+             "mean_return": summary["last_return"][r], "return_auc": summary["return_auc"][r],
+             "episodes": int(episodes[r])} for r in range(len(episodes))]
+
+
+def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: bool = False, progress: bool = True,
+              max_chunks: int | None = None, log=lambda msg: print(msg, flush=True)) -> list[dict]:
+    """Train every run of `sweep` into folder `out` (resuming what is there); returns results.csv rows.
+
+    ``max_chunks`` stops after that many chunks of this call, as an interruption would.
+    """
+    import orbax.checkpoint as ocp
+    from tqdm import tqdm
+
+    mesh = _mesh()
+    D = mesh.size
+    lead = jax.process_index() == 0
+    total = sweep.num_runs
+    manifest_path = os.path.join(out, "sweep.json")
+    if os.path.isfile(manifest_path) and not overwrite:
+        with open(manifest_path) as f:
+            old = json.load(f)
+        if chunk_size is None:
+            chunk_size = old["chunk_size"]
+        mine = json.loads(json.dumps(sweep.manifest(old["chunk_size"])))
+        if mine != old:
+            raise TrainingError(f"sweep folder {out!r} holds a different sweep (other grid, seeds or config); "
+                                "use another --out or pass --overwrite.")
+    else:
+        if os.path.exists(out) and os.listdir(out):
+            if not overwrite:
+                raise TrainingError(f"sweep folder {out!r} is not empty and holds no sweep; "
+                                    "pass --overwrite to replace it.")
+            if lead:
+                import shutil
+                shutil.rmtree(out)
+        if chunk_size is None:
+            chunk_size = auto_chunk_size(sweep.config, total, D)
+    if jax.process_count() > 1:  # one chunk size and one folder state for every process
+        from jax.experimental import multihost_utils
+        chunk_size = int(multihost_utils.broadcast_one_to_all(np.int32(chunk_size)))
+        multihost_utils.sync_global_devices("rsprior_jax sweep folder ready")
+    if chunk_size < 1 or chunk_size % D:
+        raise ValueError(f"chunk size {chunk_size} is invalid; it must be a positive multiple of the device count {D}.")
+    try:
+        os.makedirs(os.path.join(out, "runs"), exist_ok=True)
+    except OSError as e:
+        raise TrainingError(f"sweep folder {out!r} is not writable: {e.strerror}.") from None
+    if lead:
+        atomic_write(manifest_path, json.dumps(sweep.manifest(chunk_size), indent=2))
+
+    def run_file(r):
+        return os.path.join(out, "runs", f"run_{r:05d}.json")
+
+    todo = [r for r in range(total) if not os.path.isfile(run_file(r))]
+    chunks = [todo[i:i + chunk_size] for i in range(0, len(todo), chunk_size)]
+    if len(todo) < total:
+        log(f"resuming {out}: {total - len(todo)} of {total} runs done, {len(chunks)} chunk(s) to go")
+    trainer = make_train(sweep.config.replace(num_seeds=chunk_size // D))
+    init, chunk_fn = _compiled(trainer, mesh)
+    limit = chunk_limit(sweep.config, trainer.env.config.max_steps)
+    manager = ocp.CheckpointManager(os.path.abspath(os.path.join(out, "inflight")),
+                                    options=ocp.CheckpointManagerOptions(max_to_keep=1, create=True))
+    inflight_path = os.path.join(out, "inflight.json")
+    # Every process must take the same branch: the stop is decided by all of them together.
+    stopping = lambda: _all_hosts_any(stop())
+    def train_chunk(n_chunk, members) -> bool:
+        """Train one chunk of runs (from its in-flight checkpoint if any) and write their files; False if stopped."""
+        padded = members + [members[-1]] * (chunk_size - len(members))  # one compiled shape for every chunk
+        keys, hyp = sweep.init_args(padded)
+        log(f"chunk {n_chunk + 1}/{len(chunks)}: training runs {members[0]}..{members[-1]}")
+        t0 = time.perf_counter()
+        args = (_global(mesh, keys), {k: _global(mesh, v) for k, v in hyp.items()})
+        steps, elapsed, runs = 0, 0.0, None
+        if os.path.isfile(inflight_path) and manager.latest_step() is not None:
+            with open(inflight_path) as f:
+                info = json.load(f)
+            if info["members"] == members and info.get("chunk_size") == chunk_size:
+                steps, elapsed = manager.latest_step(), info["elapsed_s"]
+                sharding = NamedSharding(mesh, P("runs"))  # restore straight into place, no second copy
+                abstract = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding),
+                                                  jax.eval_shape(init, *args))
+                runs = manager.restore(steps, args=ocp.args.StandardRestore(abstract))
+                log(f"continuing the interrupted chunk of runs {members[0]}..{members[-1]} at chunk step {steps}")
+        if runs is None:
+            runs = init(*args)
+        result = run_chunks(chunk_fn, runs, should_stop=stopping, signals=False, start=steps, limit=limit,
+                            done=budget_reached(sweep.config.episodes, _to_host))
+        runs = result.runs
+        jax.block_until_ready(runs.episodes)
+        wall = elapsed + time.perf_counter() - t0
+        if result.stopped is not None:
+            manager.save(result.chunk, args=ocp.args.StandardSave(runs), force=True)
+            manager.wait_until_finished()
+            if lead:
+                atomic_write(inflight_path, json.dumps({"members": members, "chunk_size": chunk_size, "elapsed_s": wall}))
+            log(f"stopped by signal {stop.signal or 'on another host'}; the chunk in flight is saved. "
+                "Rerun the same command to continue.")
+            return False
+        episodes = _to_host(runs.episodes)
+        eplog = {f: _to_host(runs.episode_log[f]) for f in LOG_FIELDS}
+        finite = np.ones(chunk_size, bool)
+        for leaf in jax.tree_util.tree_leaves((runs.q_params, runs.s_params)):
+            finite &= np.isfinite(_to_host(leaf)).reshape(chunk_size, -1).all(1)
+        if lead:
+            for i, (r, res) in enumerate(zip(members, run_results(eplog, episodes))):
+                res.update(point=r // sweep.seeds, seed=r % sweep.seeds, diverged=bool(not finite[i]),
+                           chunk=members[0], chunk_runs=len(members), chunk_wall_s=wall,
+                           wall_s_per_run=wall / len(members), hypers=sweep.run_hypers(r))
+                atomic_write(run_file(r), json.dumps(res))
+            if os.path.isfile(inflight_path):
+                os.remove(inflight_path)
+        for step in manager.all_steps():  # the finished chunk's in-flight state is not needed any more
+            manager.delete(step)
+        return True
+
+    bar = tqdm(total=total, initial=total - len(todo), desc="sweep runs", unit="run", disable=not progress or not lead,
+               dynamic_ncols=True)
+    with StopSignals() as stop:
+        try:
+            for n_chunk, members in enumerate(chunks):
+                if not train_chunk(n_chunk, members):
+                    break
+                bar.update(len(members))
+                if stopping():  # a signal after the chunk's last step: results are saved
+                    log(f"stopped by signal {stop.signal or 'on another host'} after a finished chunk. "
+                        "Rerun the same command to continue.")
+                    break
+                if max_chunks is not None and n_chunk + 1 >= max_chunks and n_chunk + 1 < len(chunks):
+                    log(f"stopped after {max_chunks} chunk(s); rerun the same command to continue.")
+                    break
+        finally:
+            bar.close()
+    done = [r for r in range(total) if os.path.isfile(run_file(r))]
+    if len(done) < total:
+        return []
+    return write_report(sweep, out) if lead else []
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m rsprior_jax.sweep", description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="env1", help="registered arena name or path of an arena MJCF")
+    p.add_argument("--preset", default="default", help="config preset: default (GPU) or tiny (CPU)")
+    p.add_argument("--grid", nargs="+", required=True, metavar="NAME=V1,V2",
+                   help="grid axes, e.g. 'w_causality=5,15 w_repeatability=5,15'")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per grid point")
+    p.add_argument("--seed", type=int, default=0, help="base random seed")
+    p.add_argument("--episodes", type=int, default=None, help="episode budget per run")
+    p.add_argument("--out", required=True, help="sweep folder")
+    p.add_argument("--chunk-size", type=int, default=None,
+                   help="runs per compiled chunk (default: from a memory estimate)")
+    p.add_argument("--overwrite", action="store_true", help="replace the sweep folder")
+    p.add_argument("--set", nargs="*", metavar="NAME=VALUE", help="static config fields")
+    p.add_argument("--env-set", nargs="*", metavar="NAME=VALUE", help="env options")
+    p.add_argument("--hyper", nargs="*", metavar="NAME=VALUE", help="base dynamic hyperparameters")
+    p.add_argument("--heatmap", default=None, metavar="X,Y", help="the two grid axes of heatmap.png")
+    p.add_argument("--distributed", action="store_true", help="call jax.distributed.initialize() first (several hosts)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    if args.distributed:  # before anything touches a JAX backend
+        jax.distributed.initialize()
+    try:
+        from rsprior_jax import enable_compile_cache
+        enable_compile_cache()
+        grid = parse_grid(args.grid)
+        if args.seeds < 1:
+            raise ValueError(f"--seeds {args.seeds} is invalid; it must be a positive integer.")
+        heat = tuple(args.heatmap.split(",")) if args.heatmap else None
+        if heat and (len(heat) != 2 or any(a not in grid for a in heat)):
+            raise ValueError(f"--heatmap {args.heatmap!r} must name two grid axes, e.g. {','.join(list(grid)[:2])}.")
+        fields = C.parse_pairs(args.set, "--set")
+        if args.episodes is not None:
+            fields["episodes"] = args.episodes
+        cfg, hypers = C.build(args.preset, env=args.env, set=fields, env_set=args.env_set, hyper=args.hyper)
+        base = {k: float(v) for k, v in hypers.items()}
+        sweep = Sweep(cfg, base, grid, args.seeds, args.seed)
+        t0 = time.perf_counter()
+        rows = run_sweep(sweep, args.out, chunk_size=args.chunk_size, overwrite=args.overwrite,
+                         progress=not args.no_progress, max_chunks=args.max_chunks)
+        if rows:
+            if heat:
+                write_report(sweep, args.out, heat)
+            print(f"sweep folder: {args.out} ({len(rows)} runs, {time.perf_counter() - t0:.1f} s)")
+            with open(os.path.join(args.out, "summary.md")) as f:
+                print(next(line for line in f if line.startswith("Best weights")).strip())
+        return 0
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except TrainingError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,182 @@
+"""The run folder's format: what a training run writes, and how it is read back.
+
+Run folder::
+
+    config.json      static config, hyperparameters, seed, versions
+    metrics.csv      one row per chunk (pooled over seeds); deterministic for a seed
+    timing.csv       wall time and env-steps/s per chunk
+    episodes.csv     one row per (seed, episode)
+    eval.json        final greedy evaluation per seed
+    curves.png       success rate and crash ratio (rolling 100 episodes), mean +- std over seeds
+    tb/              TensorBoard events
+    checkpoints/     orbax checkpoints of the full training state (replay included)
+
+Writes are atomic (a temporary file, then ``os.replace``), so a reader never sees half a file.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+
+import jax
+import numpy as np
+
+from rsprior_jax.config import TrainConfig
+from rsprior_jax.train import LOG_FIELDS, PRIOR_TERMS, init_args, make_train
+
+EPISODE_COLUMNS = ("seed", "episode", *LOG_FIELDS)
+# The prior-loss terms keep their names; only "total" is spelt prior_total beside td_loss.
+LOSS_COLUMNS = ("td_loss", *("prior_total" if t == "total" else t for t in PRIOR_TERMS))
+METRIC_COLUMNS = ("chunk", "env_steps", "episodes", "mean_return", "success_rate", "crash_ratio", *LOSS_COLUMNS,
+                  "state_updates")
+# Wall-clock figures differ between identical runs, so they live apart from metrics.csv.
+TIMING_COLUMNS = ("chunk", "env_steps", "seconds", "env_steps_per_s")
+
+
+class TrainingError(RuntimeError):
+    """A run stopped for a reason the user must see (non-finite loss, bad folder...)."""
+
+
+def atomic_write(path: str, text: str) -> None:
+    """Write `text` to `path` through a temporary file, so that `path` is always whole."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def csv_text(columns, rows) -> str:
+    """A header and rows as CSV text (floats written exactly, by ``repr``)."""
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(columns)
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def read_rows(path: str, upto: int | None = None) -> list[list[str]]:
+    """The rows of a CSV file written by ``csv_text`` (header left out); with `upto`, those whose first column <= it."""
+    with open(path) as f:
+        rows = list(csv.reader(f))[1:]
+    return rows if upto is None else [r for r in rows if int(r[0]) <= upto]
+
+
+def prepare_folder(out: str, resume: bool, overwrite: bool) -> None:
+    """Make `out` ready for a run, or refuse (TrainingError) before anything is written or deleted."""
+    if resume:
+        if not os.path.isfile(os.path.join(out, "config.json")):
+            raise TrainingError(f"cannot resume {out!r}: it holds no config.json of a run.")
+        return
+    if os.path.exists(out) and os.listdir(out):
+        if not overwrite:
+            raise TrainingError(f"run folder {out!r} is not empty; pass --resume to continue it or --overwrite "
+                                "to replace it.")
+        import shutil
+        shutil.rmtree(out)
+    try:
+        os.makedirs(out, exist_ok=True)
+        probe = os.path.join(out, ".write_test")
+        open(probe, "w").close()
+        os.remove(probe)
+    except OSError as e:
+        raise TrainingError(f"run folder {out!r} is not writable: {e.strerror}.") from None
+
+
+def save_config(out: str, config: TrainConfig, hypers: dict, seed: int) -> None:
+    import mujoco
+    payload = {"config": dataclasses.asdict(config), "hypers": {k: float(v) for k, v in hypers.items()},
+               "seed": seed, "versions": {"jax": jax.__version__, "mujoco": mujoco.__version__}}
+    atomic_write(os.path.join(out, "config.json"), json.dumps(payload, indent=2))
+
+
+def load_config(out: str) -> tuple[TrainConfig, dict, int]:
+    """``config.json`` of run folder `out` -> (TrainConfig, hyperparameters {name: float}, seed)."""
+    with open(os.path.join(out, "config.json")) as f:
+        payload = json.load(f)
+    cfg = payload["config"]
+    cfg["env_overrides"] = tuple(tuple(kv) if not isinstance(kv[1], list) else (kv[0], tuple(map(tuple, kv[1])))
+                                 for kv in cfg["env_overrides"])
+    cfg["q_hidden"] = tuple(cfg["q_hidden"])
+    return TrainConfig(**cfg), payload["hypers"], payload["seed"]
+
+
+def episode_log(runs) -> tuple[dict, np.ndarray]:
+    """Host copies of the runs' episode log {field: [R, budget]} and completed episodes [R]."""
+    return {f: np.asarray(runs.episode_log[f]) for f in LOG_FIELDS}, np.asarray(runs.episodes)
+
+
+def episodes_table(log: dict, n) -> list[list]:
+    """``episodes.csv`` rows (``EPISODE_COLUMNS``) of an episode log {field: [R, budget]} with `n` [R] episodes done."""
+    rows = []
+    for seed in range(len(n)):
+        for e in range(int(n[seed])):
+            rows.append([seed, e, *(log[f][seed, e].item() for f in LOG_FIELDS)])
+    return rows
+
+
+def read_episodes(out: str) -> tuple[dict, np.ndarray]:
+    """``episodes.csv`` of run folder `out` -> (episode log {field: [R, max episodes]}, episodes per seed [R])."""
+    with open(os.path.join(out, "episodes.csv")) as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+    seeds = np.array([int(r["seed"]) for r in rows], int)
+    R = int(seeds.max()) + 1 if len(rows) else 0
+    n = np.bincount(seeds, minlength=R)
+    log = {f: np.zeros((R, int(n.max()) if R else 0)) for f in LOG_FIELDS}
+    for r in rows:
+        s, e = int(r["seed"]), int(r["episode"])
+        for f in LOG_FIELDS:
+            log[f][s, e] = float(r[f])
+    return log, n
+
+
+def summarize(runs, window: int = 100) -> dict:
+    """Success rate, crash ratio and return over each seed's last `window` episodes (``summarize_log`` of the runs)."""
+    return summarize_log(*episode_log(runs), window)
+
+
+def summarize_log(log: dict, n, window: int = 100) -> dict:
+    """The summary of an episode log {field: [R, budget]} with `n` [R] completed episodes.
+
+    Per run: ``last_success``, ``last_crash``, ``last_return`` over the last `window` episodes
+    and ``return_auc``, the mean return over all of them (the area under the return curve per
+    episode); NaN for a run without episodes. Plus each one's ``_mean`` and ``_std`` over runs.
+    """
+    n = np.asarray(n)
+    out = {"episodes": n.tolist(), "last_success": [], "last_crash": [], "last_return": [], "return_auc": []}
+    for s in range(len(n)):
+        k = int(n[s])
+        last = slice(max(0, k - window), k)
+        mean = lambda x: float(x.mean()) if k else float("nan")
+        out["last_success"].append(mean(log["reached"][s, last]))
+        out["last_crash"].append(mean(log["crashed"][s, last]))
+        out["last_return"].append(mean(log["return"][s, last]))
+        out["return_auc"].append(mean(log["return"][s, :k]))
+    for key in ("last_success", "last_crash", "last_return", "return_auc"):
+        out[key + "_mean"] = float(np.mean(out[key]))
+        out[key + "_std"] = float(np.std(out[key]))
+    return out
+
+
+def load_run(out: str, step: int | None = None):
+    """A trained run folder -> (trainer, runs, config, hypers, seed), restored from its checkpoint.
+
+    ``step`` picks a checkpoint (default: the latest). ``runs`` has the leading run (seed) axis.
+    """
+    import orbax.checkpoint as ocp
+
+    if not os.path.isfile(os.path.join(out, "config.json")):
+        raise ValueError(f"{out!r} is not a run folder: it holds no config.json.")
+    config, hypers, seed = load_config(out)
+    trainer = make_train(config)
+    abstract = jax.eval_shape(trainer.init, *init_args(config, hypers, seed))
+    manager = ocp.CheckpointManager(os.path.abspath(os.path.join(out, "checkpoints")))
+    step = manager.latest_step() if step is None else step
+    if step is None:
+        raise ValueError(f"run folder {out!r} holds no checkpoint yet.")
+    runs = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    return trainer, runs, config, hypers, seed
