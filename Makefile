@@ -3,10 +3,13 @@ PRESET ?= default
 SEEDS ?=
 PY ?= python
 
-.PHONY: install test train bench quickstart sweep reproduce
+.PHONY: install lint test train bench quickstart sweep reproduce
 
 install:
 	$(PY) -m pip install -e '.[test]'
+
+lint:
+	$(PY) -m ruff check rsprior_jax tests
 
 test:
 	$(PY) -m pytest -q

@@ -109,7 +109,8 @@ class Policy:
         lidar = jax.ShapeDtypeStruct((1, self.n_beams), jnp.float32)
         tgt = jax.ShapeDtypeStruct((1, 2), jnp.float32) if self.multi else None
         key = jax.random.PRNGKey(0)
-        s_shapes = {} if self.representation == "true_pose" else jax.eval_shape(self.state_net.init, key, cam, lidar, tgt)
+        s_shapes = ({} if self.representation == "true_pose"
+                    else jax.eval_shape(self.state_net.init, key, cam, lidar, tgt))
         n = 4 if self.representation == "true_pose" else self.state_net.state_dim
         q_shapes = jax.eval_shape(self.q_net.init, key, jax.ShapeDtypeStruct((1, n), jnp.float32), tgt)
         for net, expected, got in zip(NETS, (s_shapes, q_shapes), self._params):

@@ -9,7 +9,7 @@ import pytest
 from rsprior_jax import config as C
 from rsprior_jax import envs
 from rsprior_jax.drivers.baseline import SequentialLearner, SequentialNavEnv, run_sequential
-from rsprior_jax.sim import robot, sensors
+from rsprior_jax.sim import robot
 
 ENVS = ("env1", "env4")
 

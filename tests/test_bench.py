@@ -13,7 +13,8 @@ def test_bench_quick_json(tmp_path):
     cmd = [sys.executable, "-m", "rsprior_jax.bench", "--quick", "--env", "env1", "--physics", "kinematic",
            "--batch-sizes", "4", "--scan-length", "2", "--repeats", "1", "--seq-steps", "3",
            "--n-beams", "16", "--camera-width", "8", "--camera-height", "6", "--json", str(path),
-           "--sections", "env,train,runs,seq_train,state_update", "--episodes", "4", "--runs", "2", "--seq-train-steps", "5"]
+           "--sections", "env,train,runs,seq_train,state_update", "--episodes", "4", "--runs", "2",
+           "--seq-train-steps", "5"]
     env = {**os.environ, "JAX_PLATFORMS": "cpu",
            "RSPRIOR_JAX_CACHE": os.path.join(os.environ.get("TMPDIR", "/tmp"), "rsprior_jax_test_xla")}
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)

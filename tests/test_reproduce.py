@@ -50,7 +50,8 @@ def test_tiny_reproduction_writes_the_report_and_skips_done_runs(tmp_path, capsy
     assert capsys.readouterr().out.count("done before, skipped") == 3
     # Checkpoints go where nothing needs them any more; arena_env4's analysis (arenas study) is still to come.
     runs = tmp_path / "runs"
-    assert not (runs / "priors_reward" / "checkpoints").exists() and not (runs / "priors_action" / "checkpoints").exists()
+    assert not (runs / "priors_reward" / "checkpoints").exists()
+    assert not (runs / "priors_action" / "checkpoints").exists()
     assert (runs / "arena_env4" / "checkpoints").is_dir()
 
     # Other sittings without those checkpoints (only the runs' small files are kept): one study

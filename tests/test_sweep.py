@@ -55,7 +55,7 @@ def test_parse_grid():
     ("", "grid is empty"),
     ("w_nonsense=1,2", "unknown grid name 'w_nonsense'"),
     ("w_causality=-1,2", "must be finite numbers >= 0"),
-    ("w_causality=a,2", "is not a number"),
+    ("w_causality=a,2", "must be a number"),
     ("w_causality=", "has no values"),
     ("w_causality", "must look like name=v1,v2"),
     ("w_reg=1 w_reg=2", "given twice"),

@@ -35,7 +35,8 @@ def _read(path):
 
 def test_run_folder_is_complete(finished_run):
     out, summary = finished_run
-    for name in ("config.json", "metrics.csv", "timing.csv", "episodes.csv", "eval.json", "curves.png", "tb", "checkpoints"):
+    for name in ("config.json", "metrics.csv", "timing.csv", "episodes.csv", "eval.json", "curves.png", "tb",
+                 "checkpoints"):
         assert os.path.exists(os.path.join(out, name)), name
     rows = _read(os.path.join(out, "metrics.csv"))
     assert tuple(rows[0]) == runner.METRIC_COLUMNS

@@ -360,10 +360,12 @@ class SequentialLearner:
         n, B = self.size, min(self.config.state_batch_size, max(self.size - 1, 1))
         idx = self.rng.integers(max(n - 1, 1), size=B)
         first, second = self._batch(idx), self._batch(idx + 1)
-        self.s_params, self.s_opt = jax.block_until_ready(self._s_update(self.s_params, self.s_opt, first, second))  # compile
+        # The first call compiles; it is not timed.
+        self.s_params, self.s_opt = jax.block_until_ready(self._s_update(self.s_params, self.s_opt, first, second))
         start = time.perf_counter()
         for _ in range(self.config.state_update_steps):
             idx = self.rng.integers(max(n - 1, 1), size=B)
-            self.s_params, self.s_opt = self._s_update(self.s_params, self.s_opt, self._batch(idx), self._batch(idx + 1))
+            first, second = self._batch(idx), self._batch(idx + 1)
+            self.s_params, self.s_opt = self._s_update(self.s_params, self.s_opt, first, second)
         jax.block_until_ready(self.s_params)
         return time.perf_counter() - start

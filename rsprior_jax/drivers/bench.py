@@ -82,7 +82,8 @@ def _versions() -> dict:
 def device_info() -> dict:
     dev = jax.devices()[0]
     return {"platform": dev.platform, "device_kind": dev.device_kind, "device_count": jax.device_count(),
-            "host": platform.node(), "host_cpus": os.cpu_count(), "host_processor": platform.processor() or platform.machine()}
+            "host": platform.node(), "host_cpus": os.cpu_count(),
+            "host_processor": platform.processor() or platform.machine()}
 
 
 def env_chunk(env, batch_size: int, scan_length: int, step_kind: str = "batch"):
@@ -211,7 +212,8 @@ def bench_state_update(config, seed: int = 0, repeats: int = 5) -> dict:
     first = jax.tree_util.tree_map(lambda x: x[0], args)
     one = trainer.state_update
     res = {"num_runs": R, "state_update_steps": config.state_update_steps, "state_batch_size": config.state_batch_size,
-           "replay_transitions": config.num_envs * config.buffer_capacity, "refresh_batch_size": config.refresh_batch_size,
+           "replay_transitions": config.num_envs * config.buffer_capacity,
+           "refresh_batch_size": config.refresh_batch_size,
            "chunks_before": chunks, "first_update_reached": bool(int(np.asarray(runs.state_updates).min()) >= 1),
            "one_run": _timed(one, *first, repeats=repeats),
            "in_turn": _timed(lambda *a: jax.lax.map(lambda t: one(*t), a), *args, repeats=repeats),
@@ -255,25 +257,36 @@ def parse_args(argv=None):
     p.add_argument("--physics", default=",".join(("kinematic", "mjx")),
                    help="comma-separated physics backends (default kinematic,mjx)")
     p.add_argument("--batch-sizes", type=_ints, default=None,
-                   help=f"comma-separated batch sizes (default {','.join(map(str, FULL['batch_sizes']))}; quick {','.join(map(str, QUICK['batch_sizes']))})")
-    p.add_argument("--scan-length", type=int, default=None, help=f"env steps per jitted scan chunk (default {FULL['scan_length']}; quick {QUICK['scan_length']})")
-    p.add_argument("--repeats", type=int, default=None, help=f"timed repeats (default {FULL['repeats']}; quick {QUICK['repeats']})")
-    p.add_argument("--seq-steps", type=int, default=None, help=f"steps per sequential baseline run (default {FULL['seq_steps']}; quick {QUICK['seq_steps']})")
-    p.add_argument("--step", default="batch", help="env step(s) to time: batch (env.step_batch), vmap (jax.vmap(env.step)), or both: batch,vmap")
+                   help=f"comma-separated batch sizes (default {','.join(map(str, FULL['batch_sizes']))}; "
+                        f"quick {','.join(map(str, QUICK['batch_sizes']))})")
+    p.add_argument("--scan-length", type=int, default=None,
+                   help=f"env steps per jitted scan chunk (default {FULL['scan_length']}; "
+                        f"quick {QUICK['scan_length']})")
+    p.add_argument("--repeats", type=int, default=None,
+                   help=f"timed repeats (default {FULL['repeats']}; quick {QUICK['repeats']})")
+    p.add_argument("--seq-steps", type=int, default=None,
+                   help=f"steps per sequential baseline run (default {FULL['seq_steps']}; quick {QUICK['seq_steps']})")
+    p.add_argument("--step", default="batch",
+                   help="env step(s) to time: batch (env.step_batch), vmap (jax.vmap(env.step)), or both: batch,vmap")
     p.add_argument("--no-sequential", action="store_true", help="skip the sequential baseline")
     p.add_argument("--n-beams", type=int, default=None, help="LiDAR beams (default: the env's, 360)")
     p.add_argument("--camera-width", type=int, default=None)
     p.add_argument("--camera-height", type=int, default=None)
-    p.add_argument("--substeps", type=int, default=None, help="physics substeps per control step (default: the env's, 4)")
+    p.add_argument("--substeps", type=int, default=None,
+                   help="physics substeps per control step (default: the env's, 4)")
     p.add_argument("--sections", default=",".join(SECTIONS),
                    help=f"comma-separated measurements (default all: {','.join(SECTIONS)})")
-    p.add_argument("--preset", default=None, help="training preset of the train/runs sections (default default; quick tiny)")
-    p.add_argument("--episodes", type=int, default=None, help="episode budget of the train/runs sections (default: the preset's)")
+    p.add_argument("--preset", default=None,
+                   help="training preset of the train/runs sections (default default; quick tiny)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episode budget of the train/runs sections (default: the preset's)")
     p.add_argument("--runs", type=_ints, default=None,
-                   help=f"numbers of vmapped runs of the runs section (default {','.join(map(str, FULL['runs']))}; quick {','.join(map(str, QUICK['runs']))})")
+                   help=f"numbers of vmapped runs of the runs section (default {','.join(map(str, FULL['runs']))}; "
+                        f"quick {','.join(map(str, QUICK['runs']))})")
     p.add_argument("--seq-train-steps", type=int, default=None, help="steps of the sequential training baseline")
     p.add_argument("--set", nargs="*", metavar="NAME=VALUE", default=None,
-                   help="static training config fields for the train/runs sections, e.g. cache_features=false state_update_mode=map")
+                   help="static training config fields for the train/runs sections, "
+                        "e.g. cache_features=false state_update_mode=map")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="CPU-sized run: small batches, short chunks, few repeats")
     p.add_argument("--json", metavar="PATH", help="write all results as JSON to PATH")
@@ -314,7 +327,8 @@ def _table(report) -> str:
             continue
         r = res["steps_per_s"]
         ratio = f"{res['speedup_vs_sequential']:>9.1f}" if res.get("speedup_vs_sequential") else f"{'-':>9}"
-        lines.append(f"{res['physics'] + '/' + res['step']:<16}{res['batch_size']:>7}{res['compile_s']:>11.1f}{r['median']:>13,.1f}"
+        lines.append(f"{res['physics'] + '/' + res['step']:<16}{res['batch_size']:>7}{res['compile_s']:>11.1f}"
+                     f"{r['median']:>13,.1f}"
                      f"{r['min']:>13,.1f}{r['max']:>13,.1f}{ratio}")
     tr = report.get("train")
     if tr:
@@ -322,7 +336,8 @@ def _table(report) -> str:
         lines += ["", f"training {pc['env']} ({pc['representation']}, {pc['num_seeds']} runs x {pc['num_envs']} envs, "
                   f"{pc['episodes']} episodes, env overrides {dict(pc['env_overrides']) or 'none'}): "
                   f"compile {tr['compile_s']:.1f} s, wall {tr['wall_s']:.1f} s incl. compile, "
-                  f"amortised {tr['amortised_steps_per_s']:,.0f} env-steps/s, steady median {tr['steady_steps_per_s']['median']:,.0f}, "
+                  f"amortised {tr['amortised_steps_per_s']:,.0f} env-steps/s, "
+                  f"steady median {tr['steady_steps_per_s']['median']:,.0f}, "
                   f"peak memory {tr['peak_bytes_in_use'] / 2**20 if tr['peak_bytes_in_use'] else float('nan'):,.0f} MiB"
                   + (f", x{tr['speedup_vs_sequential']:,.2f} sequential" if tr.get("speedup_vs_sequential") else "")
                   + ("" if tr["finished"] else " (stopped at the chunk limit before the episode budget)")]
@@ -341,9 +356,11 @@ def _table(report) -> str:
     if su:
         lines.append(f"State-Net update ({su['state_update_steps']} steps, batch {su['state_batch_size']}): "
                      f"one run {su['one_run']['median_s']:.3f} s"
-                     + (f", refresh of its {su['replay_transitions']:,} cached states {su['refresh']['median_s']:.3f} s "
+                     + (f", refresh of its {su['replay_transitions']:,} cached states "
+                        f"{su['refresh']['median_s']:.3f} s "
                         f"(passes of {su['refresh_batch_size']})" if "refresh" in su else "")
-                     + f"; {su['num_runs']} runs in turn {su['in_turn']['median_s']:.3f} s, at once {su['at_once']['median_s']:.3f} s "
+                     + f"; {su['num_runs']} runs in turn {su['in_turn']['median_s']:.3f} s, "
+                     f"at once {su['at_once']['median_s']:.3f} s "
                      f"(at once / in turn {su['at_once_over_in_turn']:.2f})")
     return "\n".join(lines)
 
@@ -380,7 +397,8 @@ def main(argv=None) -> dict:
                 except jax.errors.JaxRuntimeError as e:  # out of device memory at a big batch: note it, go on
                     if "RESOURCE_EXHAUSTED" not in str(e):
                         raise
-                    res = {"physics": physics, "step": step_kind, "batch_size": batch, "error": str(e).splitlines()[0][:200]}
+                    res = {"physics": physics, "step": step_kind, "batch_size": batch,
+                           "error": str(e).splitlines()[0][:200]}
                 if seq_rate and "error" not in res:
                     res["speedup_vs_sequential"] = res["steps_per_s"]["median"] / seq_rate
                 report["env"].append(res)
@@ -395,16 +413,17 @@ def main(argv=None) -> dict:
                 print(f"error: {e}", file=sys.stderr)
                 raise SystemExit(2)
         if "train" in args.sections:
-            print(f"training, preset {args.preset}: {tcfg.num_seeds} runs x {tcfg.episodes} episodes ...", file=sys.stderr, flush=True)
+            print(f"training, preset {args.preset}: {tcfg.num_seeds} runs x {tcfg.episodes} episodes ...",
+                  file=sys.stderr, flush=True)
             report["train"] = bench_train(tcfg, args.seed)
         if "runs" in args.sections:
             report["runs"] = []
             for R in args.runs:
                 print(f"training {R} vmapped runs ...", file=sys.stderr, flush=True)
                 res = bench_train(tcfg.replace(num_seeds=R), args.seed)
-                report["runs"].append({k: res[k] for k in ("compile_s", "wall_s", "chunk_s_total", "runs_per_s",
-                                                           "runs_per_s_excluding_compile", "amortised_steps_per_s",
-                                                           "peak_bytes_in_use", "mean_episode_length")} | {"num_runs": R})
+                kept = ("compile_s", "wall_s", "chunk_s_total", "runs_per_s", "runs_per_s_excluding_compile",
+                        "amortised_steps_per_s", "peak_bytes_in_use", "mean_episode_length")
+                report["runs"].append({k: res[k] for k in kept} | {"num_runs": R})
         if "seq_train" in args.sections:
             print(f"sequential training baseline: {args.seq_train_steps} steps ...", file=sys.stderr, flush=True)
             L = report.get("train", {}).get("mean_episode_length") or next(

@@ -1,4 +1,4 @@
-"""Every study of the SPEC's section 4 in one command, with a Markdown report.
+"""Every study of the paper's experiments in one command, with a Markdown report.
 
     python -m rsprior_jax.reproduce [--preset tiny] [--seeds 3] [--studies modalities,priors,...] [--jobs 6]
 
@@ -77,8 +77,8 @@ def plan(studies, preset, **overrides) -> tuple[dict, dict]:
     return {n: alias[n] for n in wanted}, {r: every[r] for r in dict.fromkeys(alias[n] for n in wanted)}
 
 
-# Runs whose State-Net learns from the TD loss or a reconstruction take longest (GPU, default
-# preset: 104 s and 66 s against about 40 s), so with several experiments at a time they start first.
+# Runs whose State-Net learns from the TD loss or a reconstruction take longest (BENCHMARKS.md),
+# so with several experiments at a time they start first.
 _LONGEST_FIRST = ("end_to_end", "autoencoder")
 
 # The stop request of this process; in the workers also the driver's (a shared Event).
@@ -131,7 +131,8 @@ def run_experiment(job: dict) -> dict:
         done["worked"] = True
         before = json.load(open(wall_file))["wall_s"] if os.path.isfile(wall_file) else 0.0
         t0 = time.perf_counter()
-        summary = runner.train(None if resume else cfg, None if resume else hyp, folder, seed=job["seed"], resume=resume,
+        summary = runner.train(None if resume else cfg, None if resume else hyp, folder, seed=job["seed"],
+                               resume=resume,
                                overwrite=not resume, progress=job["progress"], log=log, keep_checkpoints=1,
                                should_stop=_stopping)
         rundir.atomic_write(wall_file, json.dumps({"wall_s": before + time.perf_counter() - t0}))
@@ -252,7 +253,8 @@ def _transfer(folder, out, log, n=32):
     env = trainer.env
     state = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(7), n))
     multi = env.num_targets > 1
-    q, _ = acting.network_q(trainer, one(runs.s_params), one(runs.q_params))(state.obs, state.info["pose"], state.target)
+    q_fn = acting.network_q(trainer, one(runs.s_params), one(runs.q_params))
+    q, _ = q_fn(state.obs, state.info["pose"], state.target)
     expected = np.asarray(jnp.argmax(q, -1))
 
     def act(i):
@@ -281,7 +283,8 @@ def _previous(out, args) -> dict:
 
 
 def _drop_checkpoints(args, overrides, log):
-    """Delete the checkpoints of finished runs whose analysis (and transfer check) any study needs are in summary.json."""
+    """Delete the checkpoints of finished runs whose analysis (and transfer check), where a study needs one,
+    are in summary.json."""
     alias, runs = plan(list(X.STUDIES), args.preset, **overrides)
     with open(os.path.join(args.out, "summary.json")) as f:
         summary = json.load(f)
@@ -309,7 +312,8 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=None, help="seeds per experiment (default: the preset's)")
     p.add_argument("--seed", type=int, default=0, help="base random seed")
     p.add_argument("--episodes", type=int, default=None, help="episode budget per run (default: the preset's)")
-    p.add_argument("--studies", default=",".join(X.STUDIES), help=f"comma-separated studies (default all: {','.join(X.STUDIES)})")
+    p.add_argument("--studies", default=",".join(X.STUDIES),
+                   help=f"comma-separated studies (default all: {','.join(X.STUDIES)})")
     p.add_argument("--out", default="reports", help="report folder (default reports)")
     p.add_argument("--runs-dir", default=os.path.join("runs", "reproduce"), help="run folders (default runs/reproduce)")
     p.add_argument("--analysis-episodes", type=int, default=32, help="greedy episodes per seed for the analysis")
@@ -399,7 +403,8 @@ def _reproduce(args, log) -> int:
               f"(finished runs are kept in {args.runs_dir}).")
     if failures:
         print(f"error: {len(failures)} experiment(s) failed: " + "; ".join(f"{k}: {v}" for k, v in failures.items())
-              + f". The others are recorded in {os.path.join(args.out, 'summary.json')}; rerun to retry.", file=sys.stderr)
+              + f". The others are recorded in {os.path.join(args.out, 'summary.json')}; rerun to retry.",
+              file=sys.stderr)
         return 1
     return 0
 

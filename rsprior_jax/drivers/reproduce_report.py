@@ -21,7 +21,7 @@ ANALYSED = ("baselines", "arenas", "rewards", "multi_target", "robustness", "sta
 
 
 def unchanged(prev: dict, name: str, result: dict) -> bool:
-    """True if the earlier summary ``prev`` holds run ``name`` with the evaluation ``result`` (its analysis still holds)."""
+    """True if the earlier summary ``prev`` holds run ``name`` with the evaluation ``result`` (its analysis holds)."""
     drop = lambda r: {k: v for k, v in r.items() if k != "wall_s"}
     return name in prev.get("results", {}) and drop(prev["results"][name]) == drop(result)
 
@@ -65,7 +65,8 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, s
              f"device {now['device']}. Wall time of this call {now['wall_s']:.0f} s with {now['jobs']} experiment(s) "
              f"at a time (training, analysis and report); the experiments' own training wall times sum to "
              f"{sum(r['wall_s'] for r in results.values()):.0f} s. "
-             + (f"The runs and analyses were made over {len(sittings)} calls of {', '.join('%.0f' % s['wall_s'] for s in sittings)} s, "
+             + (f"The runs and analyses were made over {len(sittings)} calls of "
+                f"{', '.join('%.0f' % s['wall_s'] for s in sittings)} s, "
                 f"{sum(s['wall_s'] for s in sittings):.0f} s in all. " if len(sittings) > 1 else "")
              + "Success and crash are over each seed's last 100 training episodes (epsilon-greedy); "
              "'greedy' is the final evaluation; return AUC is the mean episode return over all training episodes; "
@@ -74,11 +75,13 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, s
              f"{', '.join(s for s in X.STUDIES if s not in studies) or 'none'}).", ""]
     for study in studies:
         names = X.STUDIES[study]
-        lines += [f"## {study}", "", "| experiment | about | success | crash | return AUC | greedy success | greedy crash | wall s |",
+        lines += [f"## {study}", "",
+                  "| experiment | about | success | crash | return AUC | greedy success | greedy crash | wall s |",
                   "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
         for name in names:
             r = results[alias[name]]
-            lines.append(f"| {name}{'' if alias[name] == name else f' (= {alias[name]})'} | {X.EXPERIMENTS[name]['about']} | "
+            shared = '' if alias[name] == name else f' (= {alias[name]})'
+            lines.append(f"| {name}{shared} | {X.EXPERIMENTS[name]['about']} | "
                          f"{_ms(r['last_success'])} | {_ms(r['last_crash'])} | {_ms(r['return_auc'], 1)} | "
                          f"{_ms(r['eval_success'])} | {_ms(r['eval_crash'])} | {r['wall_s']:.0f} |")
         curves = {name: rundir.read_episodes(os.path.join(args.runs_dir, alias[name])) for name in names}
@@ -98,7 +101,8 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, s
                       "| --- | ---: | ---: | ---: | --- |"]
             for name in shown:
                 a = analyses[alias[name]]
-                lines.append(f"| {name} | {a['n_components']} | {a['gtc_mean']:.3f} | {a['knn_mse']:.4f} | {_corr_text(a)} |")
+                lines.append(f"| {name} | {a['n_components']} | {a['gtc_mean']:.3f} | {a['knn_mse']:.4f} | "
+                             f"{_corr_text(a)} |")
             lines.append("")
             for name in shown:
                 rel = os.path.join("analysis", alias[name])
@@ -111,18 +115,21 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, s
                 if rob:
                     counts = ("tested", "running_when_lights_on")  # episodes per seed, not shares
                     defs = rob.get("definitions", {})
-                    lines += [f"Lights off mid-episode ({name}, greedy rollouts): dark from {rob.get('dark_start_s', 0):.1f} s "
+                    lines += [f"Lights off mid-episode ({name}, greedy rollouts): "
+                              f"dark from {rob.get('dark_start_s', 0):.1f} s "
                               f"for {rob.get('dark_seconds', 0):.1f} s; mean +- std over seeds.", "",
                               "| quantity | value | meaning |", "| --- | ---: | --- |"]
                     for k, v in rob.items():
                         if k.endswith("_mean"):
                             q, d = k.removesuffix("_mean"), (1 if k.removesuffix("_mean") in counts else 3)
-                            lines.append(f"| {q.replace('_', ' ')} | {v:.{d}f} +- {rob.get(q + '_std', 0):.{d}f} | {defs.get(q, '')} |")
+                            lines.append(f"| {q.replace('_', ' ')} | {v:.{d}f} +- {rob.get(q + '_std', 0):.{d}f} | "
+                                         f"{defs.get(q, '')} |")
                     lines += ["", f"![trajectories](analysis/{alias[name]}/robustness.png)", ""]
         if study == "transfer" and transfer:
             lines += [f"Exported `{transfer['file']}` ({transfer['bytes']} bytes) from {transfer['env']}: "
                       f"`policy.load(...).act(image, scan)` agrees with the trainer's greedy action on "
-                      f"{transfer['agree']}/{transfer['observations']} observations; {transfer['act_latency_ms']:.2f} ms per call.", ""]
+                      f"{transfer['agree']}/{transfer['observations']} observations; "
+                      f"{transfer['act_latency_ms']:.2f} ms per call.", ""]
     lines += ["## Configs", "", "Each experiment's static config and hyperparameters: `configs/NAME.json`.", ""]
     cfg_dir = os.path.join(out, "configs")
     os.makedirs(cfg_dir, exist_ok=True)

@@ -127,7 +127,8 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
     runs, chunk = result.runs, result.chunk
 
     log_arrays, n = rundir.episode_log(runs)
-    atomic_write(os.path.join(out, "episodes.csv"), csv_text(rundir.EPISODE_COLUMNS, rundir.episodes_table(log_arrays, n)))
+    episodes_csv = csv_text(rundir.EPISODE_COLUMNS, rundir.episodes_table(log_arrays, n))
+    atomic_write(os.path.join(out, "episodes.csv"), episodes_csv)
     if result.stopped is not None:
         why = {"max_chunks": "chunk limit", "request": "stop request"}.get(result.stopped, f"signal {result.stopped}")
         log(f"stopped at chunk {chunk} ({why}); continue with --resume {out}")

@@ -285,7 +285,8 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
             manager.save(result.chunk, args=ocp.args.StandardSave(runs), force=True)
             manager.wait_until_finished()
             if lead:
-                atomic_write(inflight_path, json.dumps({"members": members, "chunk_size": chunk_size, "elapsed_s": wall}))
+                inflight = {"members": members, "chunk_size": chunk_size, "elapsed_s": wall}
+                atomic_write(inflight_path, json.dumps(inflight))
             log(f"stopped by signal {stop.signal or 'on another host'}; the chunk in flight is saved. "
                 "Rerun the same command to continue.")
             return False

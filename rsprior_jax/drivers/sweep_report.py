@@ -53,7 +53,8 @@ def write_report(sweep, out: str, heatmap_axes: tuple[str, str] | None = None) -
     best = ranked[0]["point"]
     lines += ["", "Best weights: " + ", ".join(f"{n}={best[n]:g}" for n in names) +
               f" (success {fmt(ranked[0]['agg']['success_rate'])}).",
-              "", f"Wall time: {sum({row['chunk']: row['chunk_wall_s'] for row in rows}.values()):.1f} s of chunk time on "
+              "", f"Wall time: {sum({row['chunk']: row['chunk_wall_s'] for row in rows}.values()):.1f} s of "
+              "chunk time on "
               f"{jax.device_count()} x {jax.devices()[0].device_kind}."]
     atomic_write(os.path.join(out, "summary.md"), "\n".join(lines) + "\n")
     _heatmap(sweep, stats, os.path.join(out, "heatmap.png"), heatmap_axes)
