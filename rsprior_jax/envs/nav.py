@@ -56,6 +56,9 @@ class EnvConfig:
     """Start heading uniform in [-range, range] rad."""
     action_table: tuple = robot.DEFAULT_ACTION_TABLE
     """(v [m/s], w [rad/s]) per discrete action: forward, turn right, turn left."""
+    raycast: str = "boxes"
+    """LiDAR and camera ray cast: 'boxes' (the arena's planes and boxes tested directly, default)
+    or 'mjx' (``mjx.ray``, the reference); the same ranges and images (tested on every arena)."""
 
     def validate(self):
         def bad(field, value, allowed):
@@ -70,6 +73,8 @@ class EnvConfig:
             bad("reward", self.reward, f"use one of {REWARD_KINDS}")
         if self.physics not in BACKENDS:
             bad("physics", self.physics, f"use one of {BACKENDS}")
+        if self.raycast not in sensors.RAYCASTS:
+            bad("raycast", self.raycast, f"use one of {sensors.RAYCASTS}")
         for f in ("lidar_noise_std", "crash_margin", "reach_distance", "eta_distance", "eta_orientation", "start_yaw_range"):
             if not float(getattr(self, f)) >= 0:
                 bad(f, getattr(self, f), "it must be >= 0")
@@ -104,7 +109,7 @@ class NavEnv:
         self.spec = spec
         self.config = config
         self.physics = PlanarBase(spec, config.substeps, config.physics)
-        self.scene = sensors.RayScene(spec)
+        self.scene = sensors.RayScene(spec, config.raycast)
         self._beams = jnp.asarray(sensors.lidar_directions(config.n_beams))
         self._pixels = jnp.asarray(sensors.camera_directions(config.camera_width, config.camera_height, config.camera_fov))
         self._targets = jnp.asarray(spec.targets)

@@ -1,8 +1,12 @@
-"""Ray-cast LiDAR and camera (``mjx.ray``), and geometric crash detection.
+"""Ray-cast LiDAR and camera, and geometric crash detection.
 
-The arena is static, so rays are cast against one MJX ``Data`` of the arena computed once
-(the robot's own body is excluded); only the sensor pose changes from step to step. That
-keeps the sensors independent of the physics backend and of the batch's physics state.
+The arena is static, so rays are cast against the arena as computed once (the robot's
+own body is excluded); only the sensor pose changes from step to step. That keeps the
+sensors independent of the physics backend and of the batch's physics state.
+
+Two ray casts give the same ranges and images (tested on every arena): ``"mjx"`` calls
+``mjx.ray`` (the reference); ``"boxes"`` (``boxcast``) tests the few static planes and
+boxes of the arena directly, and the LiDAR's horizontal rays against 2-D rectangles.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from rsprior_jax.sim import boxcast
 from rsprior_jax.sim.arena import ArenaSpec
 
 LIDAR_MIN_RANGE = 0.12  # m
@@ -20,6 +25,7 @@ LIDAR_MAX_RANGE = 3.5  # m
 AMBIENT = 0.35  # fraction of a surface's colour lit without the ceiling light
 DARK_LEVEL = 0.03  # fraction left when the lights are off
 BACKGROUND_RGB = (0.1, 0.1, 0.12)
+RAYCASTS = ("boxes", "mjx")
 
 
 def _rot_z(yaw):
@@ -29,15 +35,28 @@ def _rot_z(yaw):
 
 
 class RayScene:
-    """MJX model + static arena data for casting rays, with per-geom shading tables."""
+    """Static arena data for casting rays, with per-geom shading tables.
 
-    def __init__(self, spec: ArenaSpec):
+    `raycast`: ``"mjx"`` casts with ``mjx.ray``; ``"boxes"`` with ``boxcast`` (same results).
+    """
+
+    def __init__(self, spec: ArenaSpec, raycast: str = "mjx"):
+        if raycast not in RAYCASTS:
+            raise ValueError(f"raycast {raycast!r} is unknown; use one of {RAYCASTS}.")
         self.spec = spec
+        self.raycast = raycast
         model = spec.model
         self.mjx_model = mjx.put_model(model, impl="jax")
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
         self.mjx_data = mjx.put_data(model, data, impl="jax")
+        if raycast == "boxes":
+            try:
+                self._lidar = boxcast.PlanarBoxCaster(model, data, spec.obstacle_groups, spec.robot_body,
+                                                      float(spec.lidar_offset[2]))
+                self._camera = boxcast.GeomCaster(model, data, spec.visible_groups, spec.robot_body)
+            except ValueError as e:
+                raise ValueError(f"arena {spec.path!r}: {e}") from None
         self.geom_rgb = jnp.asarray(np.concatenate([spec.geom_rgb, [BACKGROUND_RGB]]), jnp.float32)
         self.geom_type = jnp.asarray(np.concatenate([model.geom_type, [-1]]), jnp.int32)
         self.geom_pos = jnp.asarray(np.concatenate([data.geom_xpos, [[0, 0, 0]]]), jnp.float32)
@@ -50,6 +69,19 @@ class RayScene:
         cast_one = lambda d: mjx.ray(self.mjx_model, self.mjx_data, origin, d,
                                      geomgroup=groups, bodyexclude=self.spec.robot_body)
         return jax.vmap(cast_one)(dirs)
+
+    def cast_lidar(self, origin, dirs2):
+        """LiDAR origin [3] (at the LiDAR's height), horizontal dirs [R, 2] unit -> dist [R]; no hit: -1."""
+        if self.raycast == "boxes":
+            return self._lidar.cast(origin[:2], dirs2)
+        dirs = jnp.concatenate([dirs2, jnp.zeros((dirs2.shape[0], 1), dirs2.dtype)], -1)
+        return self.cast(origin, dirs, self.spec.obstacle_groups)[0]
+
+    def cast_camera(self, origin, dirs):
+        """origin [3], dirs [R, 3] unit -> (dist [R], geom [R]) over the visible groups; no hit: (-1, -1)."""
+        if self.raycast == "boxes":
+            return self._camera.cast(origin, dirs)
+        return self.cast(origin, dirs, self.spec.visible_groups)
 
     def normal(self, geom, point, dirs):
         """Surface normal [R, 3] at `point` [R, 3] of `geom` [R], facing the ray."""
@@ -82,8 +114,7 @@ def lidar_ranges(scene: RayScene, pose, beam_dirs, key=None, noise_std=0.0):
     rot = _rot_z(pose[2])
     origin = jnp.concatenate([pose[:2], jnp.zeros(1)]) + rot @ scene.spec.lidar_offset
     dirs2 = beam_dirs @ rot[:2, :2].T
-    dirs = jnp.concatenate([dirs2, jnp.zeros((dirs2.shape[0], 1), dirs2.dtype)], -1)
-    dist, _ = scene.cast(origin, dirs, scene.spec.obstacle_groups)
+    dist = scene.cast_lidar(origin, dirs2)
     dist = jnp.where(dist < 0, LIDAR_MAX_RANGE, dist)
     if key is not None and noise_std > 0:
         dist = dist + noise_std * jax.random.normal(key, dist.shape)
@@ -105,7 +136,7 @@ def camera_image(scene: RayScene, pose, pixel_dirs, width, height, lights_off):
     rot = _rot_z(pose[2])
     origin = jnp.concatenate([pose[:2], jnp.zeros(1)]) + rot @ scene.spec.camera_offset
     dirs = pixel_dirs @ rot.T
-    dist, geom = scene.cast(origin, dirs, scene.spec.visible_groups)
+    dist, geom = scene.cast_camera(origin, dirs)
     hit = geom >= 0
     geom = jnp.where(hit, geom, scene.geom_rgb.shape[0] - 1)
     point = origin + jnp.maximum(dist, 0)[:, None] * dirs

@@ -1,0 +1,180 @@
+"""Env stepping with ``raycast="mjx"`` vs ``raycast="boxes"``, side by side in one process.
+
+Env-only throughput (kinematic physics + 360-beam LiDAR + 32x24 camera, ``env.step_batch``
+with random actions inside a jitted ``lax.scan``) and sensor-only throughput
+(``vmap(env.observe)``, also in a scan) per batch size. Each configuration is compiled,
+run twice to warm up, then timed ``--repeats`` times with the two ray casts alternating,
+so both see the same machine load; the median is reported. The raw JSON goes to ``--out``.
+
+    python experiments/cpu_boxcast_bench.py                      # CPU: 256 and 1024 envs
+    python experiments/cpu_boxcast_bench.py --sizes 4096,16384,65536 --out results/bench_gpu_boxcast.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib.metadata
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from rsprior_jax import envs  # noqa: E402
+
+RAYCASTS = ("mjx", "boxes")
+WARMUP = 2
+
+
+def _device() -> str:
+    dev = jax.devices()[0]
+    if dev.platform == "cpu":
+        return f"CPU ({os.cpu_count()} cores)"
+    return f"{dev.device_kind} x{jax.device_count()}"
+
+
+def _versions() -> dict:
+    out = {"python": platform.python_version()}
+    for pkg in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy"):
+        try:
+            out[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def _step_program(env, n, steps):
+    def chunk(state, key):
+        def body(s, k):
+            return env.step_batch(s, jax.random.randint(k, (n,), 0, env.num_actions)), None
+        return jax.lax.scan(body, state, jax.random.split(key, steps))[0]
+    return jax.jit(chunk, donate_argnums=0)
+
+
+def _observe_program(env, steps):
+    """`steps` batched observations in a scan (like the env step; a lone call times differently on the CPU)."""
+    def chunk(poses, keys):
+        def body(acc, i):
+            obs = jax.vmap(lambda p, k: env.observe(p, jnp.bool_(False), k))(poses + 0.01 * i, keys)
+            return acc + jnp.sum(obs["lidar"]) + jnp.sum(obs["camera"].astype(jnp.float32)), None
+        return jax.lax.scan(body, jnp.zeros((), jnp.float32), jnp.arange(steps, dtype=jnp.float32))[0]
+    return jax.jit(chunk)
+
+
+class _Case:
+    """One (raycast, batch size): compiled programs and their carried inputs."""
+
+    def __init__(self, name, raycast, n, steps, seed):
+        self.env = env = envs.make(name, raycast=raycast)
+        self.n, self.steps = n, steps
+        self.key = jax.random.PRNGKey(seed)
+        self.key, k = jax.random.split(self.key)
+        self.state = jax.block_until_ready(jax.jit(jax.vmap(env.reset))(jax.random.split(k, n)))
+        self.poses = jnp.array(self.state.qpos, copy=True)  # the step donates the state
+        self.obs_keys = jax.random.split(k, n)
+        t = time.perf_counter()
+        self.step = _step_program(env, n, steps).lower(self.state, self.key).compile()
+        self.compile_step_s = time.perf_counter() - t
+        t = time.perf_counter()
+        self.observe = _observe_program(env, steps).lower(self.poses, self.obs_keys).compile()
+        self.compile_observe_s = time.perf_counter() - t
+        self.times = {"step": [], "observe": []}
+
+    def run_step(self):
+        self.key, k = jax.random.split(self.key)
+        t = time.perf_counter()
+        self.state = jax.block_until_ready(self.step(self.state, k))
+        return time.perf_counter() - t
+
+    def run_observe(self):
+        t = time.perf_counter()
+        jax.block_until_ready(self.observe(self.poses, self.obs_keys))
+        return time.perf_counter() - t
+
+
+def bench(name, sizes, steps, repeats, seed=0) -> list:
+    rows = []
+    for n in sizes:
+        cases = [_Case(name, r, n, steps, seed) for r in RAYCASTS]
+        for _ in range(WARMUP):
+            for c in cases:
+                c.run_step(), c.run_observe()
+        for _ in range(repeats):
+            for c in cases:
+                c.times["step"].append(c.run_step())
+                c.times["observe"].append(c.run_observe())
+        for c in cases:
+            if not np.all(np.isfinite(np.asarray(c.state.qpos))):
+                raise RuntimeError(f"non-finite poses after raycast={c.env.config.raycast} at {n} envs.")
+            step_med = statistics.median(c.times["step"])
+            obs_med = statistics.median(c.times["observe"])
+            rows.append({"raycast": c.env.config.raycast, "num_envs": n, "scan_steps": steps,
+                         "compile_step_s": c.compile_step_s, "compile_observe_s": c.compile_observe_s,
+                         "step_times_s": c.times["step"], "observe_times_s": c.times["observe"],
+                         "env_steps_per_s": n * steps / step_med, "observations_per_s": n * steps / obs_med,
+                         "env_steps_per_s_best": n * steps / min(c.times["step"]),
+                         "observations_per_s_best": n * steps / min(c.times["observe"])})
+            print(f"{n:>7} envs  raycast={c.env.config.raycast:<5}  env-steps/s {n * steps / step_med:>12,.0f}  "
+                  f"observations/s {n * steps / obs_med:>12,.0f}  (compile step {c.compile_step_s:.1f} s)", flush=True)
+        by = {r["raycast"]: r for r in rows[-len(RAYCASTS):]}
+        print(f"{n:>7} envs  speed-up boxes/mjx: env step {by['boxes']['env_steps_per_s'] / by['mjx']['env_steps_per_s']:.2f}x, "
+              f"observe {by['boxes']['observations_per_s'] / by['mjx']['observations_per_s']:.2f}x", flush=True)
+    return rows
+
+
+def _sizes(text):
+    try:
+        sizes = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        sizes = ()
+    if not sizes or min(sizes) < 1:
+        raise argparse.ArgumentTypeError(f"--sizes {text!r}: give positive integers separated by commas, e.g. 256,1024.")
+    return sizes
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", type=_sizes, default=(256, 1024), help="batch sizes, comma separated (default 256,1024)")
+    p.add_argument("--out", default="results/bench_cpu_boxcast.json", help="raw JSON output path")
+    p.add_argument("--env", default="env1", help="arena (default env1)")
+    p.add_argument("--steps", type=int, default=10, help="env steps per timed jitted scan (default 10)")
+    p.add_argument("--repeats", type=int, default=5, help="timed runs per configuration (default 5)")
+    args = p.parse_args(argv)
+    if args.steps < 1 or args.repeats < 1:
+        p.error("--steps and --repeats must be positive.")
+    envs.arena_path(args.env)  # a bad name fails before anything runs
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(out_dir):
+        p.error(f"--out {args.out!r}: folder {out_dir!r} does not exist.")
+    rows = bench(args.env, args.sizes, args.steps, args.repeats)
+    speedups = {}
+    for n in args.sizes:
+        by = {r["raycast"]: r for r in rows if r["num_envs"] == n}
+        speedups[str(n)] = {"env_step": by["boxes"]["env_steps_per_s"] / by["mjx"]["env_steps_per_s"],
+                            "observe": by["boxes"]["observations_per_s"] / by["mjx"]["observations_per_s"]}
+    c = envs.env_config()
+    payload = {
+        "what": "env stepping (env.step_batch: kinematic physics + LiDAR + camera) and observe, raycast=mjx vs boxes, same process",
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "device": _device(), "jax_devices": [str(d) for d in jax.devices()], "versions": _versions(),
+        "config": {"env": args.env, "n_beams": c.n_beams, "camera": [c.camera_width, c.camera_height],
+                   "physics": c.physics, "substeps": c.substeps, "scan_steps": args.steps, "repeats": args.repeats,
+                   "warmup_runs": WARMUP, "statistic": "median over repeats (best: fastest repeat), the two ray casts alternating"},
+        "results": rows, "speedup_boxes_over_mjx": speedups,
+    }
+    tmp = args.out + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(payload, f, indent=2)
+    os.replace(tmp, args.out)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
