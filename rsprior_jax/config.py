@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rsprior_jax.envs import EnvConfig, arena_path, env_config
-from rsprior_jax.networks import CONV_IMPLS, MODALITIES
+from rsprior_jax.networks import CONV_IMPLS, FUSIONS, MODALITIES
 from rsprior_jax.priors import DEFAULT_WEIGHTS, KINDS
 
 REPRESENTATIONS = ("priors", "true_pose", "end_to_end", "autoencoder")
@@ -75,13 +75,21 @@ class TrainConfig:
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due ones). 'map' is faster on both the CPU and the H100 (BENCHMARKS.md)."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
+    fusion: str = "concat"
+    """How the State-Net's last layer combines its branches' n-dim predictions: 'concat' (as they are), 'layernorm' (each normalised to zero mean and unit variance over its n entries, no learned scale or shift: drops 2 of n degrees of freedom per branch) or 'rmsnorm' (each divided by its root-mean-square: drops only its scale). Per sample, deterministic, no new parameters."""
+    lidar_hidden: int = 0
+    """Width of the LiDAR branch's dense layer; 0: the same as ``hidden``."""
+    small_out_init: bool = False
+    """Initialise the State-Net's last (fuse) layer kernel at 1e-2 of its usual (LeCun normal) scale, bias 0. An exactly zero kernel gives every observation the same state, where the gradient of every prior term is exactly 0 (the priors would never move it), so this is the near-zero version of a zero-init."""
+    probe_size: int = 1024
+    """Observations in the fixed probe set of the arena (``rsprior_jax.probe``) that the per-update diagnostics and the state alignment read; half fit the ridge probe, half score it."""
 
     def validate(self):
         def bad(field, allowed):
             raise ValueError(f"config {field}={getattr(self, field)!r} is invalid; {allowed}.")
         for f in ("num_seeds", "num_envs", "episodes", "chunk_steps", "state_dim", "hidden", "batch_size",
                   "updates_per_step", "target_period", "state_update_every", "state_update_steps",
-                  "state_batch_size", "refresh_batch_size", "eval_episodes"):
+                  "state_batch_size", "refresh_batch_size", "eval_episodes", "probe_size"):
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 bad(f, "it must be a positive integer")
@@ -101,6 +109,14 @@ class TrainConfig:
             bad("prior_kind", f"use one of {KINDS}")
         if self.modality not in MODALITIES:
             bad("modality", f"use one of {MODALITIES}")
+        if self.fusion not in FUSIONS:
+            bad("fusion", f"use one of {FUSIONS}")
+        if not isinstance(self.lidar_hidden, int) or isinstance(self.lidar_hidden, bool) or self.lidar_hidden < 0:
+            bad("lidar_hidden", "it must be a non-negative integer (0: the same as hidden)")
+        if not isinstance(self.small_out_init, bool):
+            bad("small_out_init", "it must be true or false")
+        if self.probe_size < 4:
+            bad("probe_size", "the ridge probe needs at least 4 observations")
         for f in ("batch_size", "state_batch_size"):
             if getattr(self, f) > self.num_envs * self.buffer_capacity:
                 bad(f, f"it must not exceed the replay capacity num_envs*buffer_capacity={self.num_envs * self.buffer_capacity}")
@@ -119,7 +135,26 @@ DEFAULT_HYPERS = dict(
     reward_change_tol=0.05,
     reward_diff_tol=0.05,
     **DEFAULT_WEIGHTS,
+    # Options of the method, each off at its default (the results stay those of the plain method):
+    dynamics_pair_frac=0.0,  # > 0: per minibatch, the change tolerance that puts this fraction of the valid
+    # i != j pairs (smallest |dr_j - dr_i|) in the proportionality/repeatability mask (priors.pair_thresholds)
+    causality_pair_frac=0.0,  # > 0: the difference tolerance that puts this fraction of the i != j pairs
+    # (largest |r_j - r_i|) in the causality condition
+    max_state_updates=0.0,  # > 0: no State-Net update after this many (0: unbounded)
+    w_reg_sum=0.0,  # weight of the sum of the squared State-Net kernels (the authors': 0.001), beside w_reg's mean
+    align_states=0.0,  # 1: after each State-Net update, the Procrustes map of the new probe states onto the old
+    # is folded into the last layer (the Q-Net's input stays continuous); 0: off
+    w_branch=0.0,  # weight of the same prior loss on each branch's own n-dim prediction (0: off)
 )
+# Hyperparameters that take only some values: (allowed, test).
+_HYPER_RULES = {
+    "eps": ("it must lie in [0, 1]", lambda v: v <= 1),
+    "gamma": ("it must lie in [0, 1]", lambda v: v <= 1),
+    "dynamics_pair_frac": ("it must lie in [0, 1]", lambda v: v <= 1),
+    "causality_pair_frac": ("it must lie in [0, 1]", lambda v: v <= 1),
+    "max_state_updates": ("it must be a whole number >= 0 (0: unbounded)", lambda v: v == int(v)),
+    "align_states": ("it must be 0 (off) or 1 (on)", lambda v: v in (0.0, 1.0)),
+}
 
 
 def hypers(**overrides) -> dict[str, Any]:
@@ -135,8 +170,8 @@ def hypers(**overrides) -> dict[str, Any]:
             raise ValueError(f"hyperparameter {k}={v!r} is not a number.") from None
         if not (math.isfinite(v) and v >= 0):
             raise ValueError(f"hyperparameter {k}={v!r} is invalid; it must be a finite number >= 0.")
-        if k in ("eps", "gamma") and v > 1:
-            raise ValueError(f"hyperparameter {k}={v!r} is invalid; it must lie in [0, 1].")
+        if k in _HYPER_RULES and not _HYPER_RULES[k][1](v):
+            raise ValueError(f"hyperparameter {k}={v!r} is invalid; {_HYPER_RULES[k][0]}.")
     return {k: jnp.float32(v) for k, v in h.items()}
 
 
@@ -148,8 +183,42 @@ PRESETS = {
                         batch_size=32, updates_per_step=1, target_period=50, random_episodes=8,
                         state_update_every=8, state_update_steps=10, state_batch_size=32, eval_episodes=4,
                         conv_impl="patches",  # on the CPU 2.3x faster State-Net updates (BENCHMARKS.md)
-                        env_overrides=(("n_beams", 40), ("max_steps", 60))),
+                        env_overrides=(("n_beams", 40), ("max_steps", 60)),
+                        probe_size=256),  # a smaller probe set: quicker to explore and to score on this CPU
+    # The paper (Botteghi et al. 2020) and the authors' code where they are explicit; the rest as "default".
+    # Hyperparameters it sets are in PRESET_HYPERS["paper"].
+    "paper": TrainConfig(
+        random_episodes=200,  # random episodes, then the first State-Net update at episode 200 ...
+        state_update_every=200,  # ... and the second at 400 (PRESET_HYPERS: max_state_updates=2), then fixed
+        # The authors train 20 epochs of the replay at batch 256 per update. Their single robot collects
+        # about 200 episodes x ~130 steps = ~26k transitions by episode 200, and 20 epochs of that at batch
+        # 256 is ~2000 steps; 2000 steps here (our replay is larger, 16 envs x 5000, so fewer epochs of it).
+        state_update_steps=2000,
+        state_batch_size=256,  # the authors' batch
+        small_out_init=True,  # the authors' zero-init of the last layer, near zero (exact zero never learns)
+        env_overrides=(("n_beams", 40),),  # the authors fed 40 LiDAR beams
+    ),
 }
+
+# Hyperparameter defaults of a preset, on top of DEFAULT_HYPERS (``preset_hypers``).
+PRESET_HYPERS: dict[str, dict] = {
+    "paper": dict(
+        max_state_updates=2,  # updates at episodes 200 and 400 only (the paper's comparison figure)
+        # The authors' regularisation 0.001 * sum(w^2) replaces the mean-based term; the prior weights stay
+        # the paper's (3, 15, 15, 15). The tolerances stay 0.05 / 0.05: the authors' 0.05 / 0.5 were set for
+        # their reward's scale (they say they "need tuning" with another reward); in env1 the rewards of ordinary
+        # steps span about 0.45 (random exploration), so 0.5 would leave only the crash and target pairs in causality.
+        w_reg=0.0,
+        w_reg_sum=0.001,
+    ),
+}
+
+
+def preset_hypers(name: str, **overrides) -> dict[str, Any]:
+    """``hypers`` with preset `name`'s defaults (``PRESET_HYPERS``) under `overrides`."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; use one of {', '.join(PRESETS)}.")
+    return hypers(**{**PRESET_HYPERS.get(name, {}), **overrides})
 
 
 def preset(name: str, **overrides) -> TrainConfig:
@@ -255,7 +324,7 @@ def build(preset_name: str = "default", *, env: str | None = None, set=None, env
     ``set``, ``env_set`` and ``hyper`` are TrainConfig fields, env options and hyperparameters,
     each a dict or a list of ``"name=value"`` strings (the CLI's options); text values are
     parsed by the setting's type (``parse_value``). Env options update the preset's
-    ``env_overrides``; ``env`` (an arena name or MJCF path) overrides ``set``'s. Everything is
+    ``env_overrides`` and hyperparameters its ``PRESET_HYPERS``; ``env`` (an arena name or MJCF path) overrides ``set``'s. Everything is
     checked here, before anything compiles: a bad name or value raises ValueError.
     """
     if preset_name not in PRESETS:
@@ -280,5 +349,5 @@ def build(preset_name: str = "default", *, env: str | None = None, set=None, env
     env_config(**env_over)  # bad env options fail here, with their own sentence
     cfg = preset(preset_name, **fields, env_overrides=tuple(sorted(env_over.items())))
     hyper = _options(hyper, "--hyper")
-    return cfg, hypers(**{k: parse_value("hyperparameter", k, v, 0.0) if k in DEFAULT_HYPERS else v
-                          for k, v in hyper.items()})
+    return cfg, preset_hypers(preset_name, **{k: parse_value("hyperparameter", k, v, 0.0) if k in DEFAULT_HYPERS
+                                              else v for k, v in hyper.items()})

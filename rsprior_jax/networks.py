@@ -18,6 +18,10 @@ import jax.numpy as jnp
 
 MODALITIES = ("camera+lidar", "camera", "lidar")
 CONV_IMPLS = ("lax", "patches")
+FUSIONS = ("concat", "layernorm", "rmsnorm")
+# The fuse kernel's init scale with ``out_init="small"``: an exactly zero kernel makes every state equal,
+# where every prior's gradient vanishes (a stationary point), so "zero-init" is this small instead.
+SMALL_OUT_INIT_SCALE = 1e-2
 # Equal to rsprior_jax.sim.sensors.LIDAR_MAX_RANGE (tested); repeated so this module needs no simulator.
 LIDAR_MAX_RANGE = 3.5  # m
 
@@ -89,6 +93,19 @@ class LidarBranch(nn.Module):
         return nn.Dense(self.state_dim, name="out")(x)
 
 
+def _normalise(x, fusion):
+    """One branch's prediction [B, n] as the fuse layer sees it (no parameters: the tree stays the same).
+
+    'layernorm': zero mean, unit variance over the n entries (drops 2 of n degrees of freedom);
+    'rmsnorm': unit root-mean-square (drops only the scale). Per sample, no batch statistics.
+    """
+    if fusion == "layernorm":
+        return nn.LayerNorm(use_scale=False, use_bias=False)(x)
+    if fusion == "rmsnorm":
+        return nn.RMSNorm(use_scale=False)(x)
+    return x
+
+
 class StateNet(nn.Module):
     state_dim: int
     modality: str = "camera+lidar"
@@ -96,20 +113,39 @@ class StateNet(nn.Module):
     lidar_max_range: float = LIDAR_MAX_RANGE
     conv_impl: str = "lax"
     """'lax' (nn.Conv) or 'patches' (PatchConv): the same parameters and result."""
+    fusion: str = "concat"
+    """How the branches' predictions enter the fuse layer: 'concat' as they are, or each normalised
+    first ('layernorm', 'rmsnorm'; see ``_normalise``). The same parameters either way."""
+    lidar_hidden: int = 0
+    """Width of the LiDAR branch's dense layer; 0: ``hidden``."""
+    small_out_init: bool = False
+    """Initialise the fuse kernel at ``SMALL_OUT_INIT_SCALE`` times its usual scale (bias zero as always)."""
 
     @nn.compact
-    def __call__(self, camera, lidar, target=None):
-        """camera [B, H, W, 3] uint8, lidar [B, n_beams], target [B, 2] or None -> [B, n]."""
+    def __call__(self, camera, lidar, target=None, return_branches=False):
+        """camera [B, H, W, 3] uint8, lidar [B, n_beams], target [B, 2] or None -> [B, n].
+
+        ``return_branches``: -> (state [B, n], {branch name: its own prediction [B, n]}), the predictions
+        before any fusion normalisation.
+        """
         if self.modality not in MODALITIES:
             raise ValueError(f"modality {self.modality!r} is unknown; use one of {MODALITIES}.")
-        parts = []
+        if self.fusion not in FUSIONS:
+            raise ValueError(f"fusion {self.fusion!r} is unknown; use one of {FUSIONS}.")
+        branches = {}
         if "camera" in self.modality:
-            parts.append(CameraBranch(self.state_dim, self.hidden, self.conv_impl, name="camera")(camera))
+            branches["camera"] = CameraBranch(self.state_dim, self.hidden, self.conv_impl, name="camera")(camera)
         if "lidar" in self.modality:
-            parts.append(LidarBranch(self.state_dim, self.hidden, self.lidar_max_range, self.conv_impl, name="lidar")(lidar))
+            branches["lidar"] = LidarBranch(self.state_dim, self.lidar_hidden or self.hidden, self.lidar_max_range,
+                                            self.conv_impl, name="lidar")(lidar)
+        parts = [_normalise(x, self.fusion) for x in branches.values()]
         if target is not None:
             parts.append(target)
-        return nn.Dense(self.state_dim, name="fuse")(jnp.concatenate(parts, -1))
+        kernel_init = nn.initializers.lecun_normal()
+        if self.small_out_init:
+            kernel_init = nn.initializers.variance_scaling(SMALL_OUT_INIT_SCALE ** 2, "fan_in", "truncated_normal")
+        state = nn.Dense(self.state_dim, kernel_init=kernel_init, name="fuse")(jnp.concatenate(parts, -1))
+        return (state, branches) if return_branches else state
 
 
 class QNet(nn.Module):

@@ -83,8 +83,12 @@ class Policy:
             self.lidar_min_range = float(config["lidar_min_range"])
             self.lidar_max_range = float(config["lidar_max_range"])
             self.action_table = tuple(tuple(a) for a in config["action_table"])
+            # Fields of the State-Net added later are read from the stored train config, at their defaults
+            # in files written before them.
+            train_config = config.get("train_config") or {}
             self.state_net = StateNet(int(config["state_dim"]), config["modality"], int(config["hidden"]),
-                                      self.lidar_max_range)
+                                      self.lidar_max_range, fusion=train_config.get("fusion", "concat"),
+                                      lidar_hidden=int(train_config.get("lidar_hidden", 0)))
             self.q_net = QNet(int(config["num_actions"]), tuple(config["q_hidden"]))
         except (KeyError, TypeError, ValueError) as e:
             raise ValueError(f"policy {source!r} has an incomplete config ({type(e).__name__}: {e}).") from None

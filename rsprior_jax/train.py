@@ -11,6 +11,13 @@ axis. One lockstep step of every run is:
        states are recomputed (``cache_features``: DDQN updates read the frozen State-Net's
        states from the replay instead of rerunning it on every minibatch).
 
+After each State-Net update the run measures ``DIAGNOSTICS`` on the arena's fixed probe set
+(``probe.probe_dataset``) and, with ``align_states``, folds the Procrustes map of the new states onto
+the old into the State-Net's last layer (``alignment``), so the Q-Net's input stays continuous. The
+method's options (quantile tolerances, ``max_state_updates``, ``w_reg_sum``, ``w_branch``,
+``align_states``) are hyperparameters, 0 = off, and with all of them off the program computes exactly
+what the plain method does (tested bit for bit).
+
 The State-Net update sits behind a scalar ``lax.cond`` (any run due?), so it costs nothing
 on the steps where no run is due. When some run is due, ``state_update_mode="map"`` (the
 default) runs a per-run ``lax.cond`` inside a ``lax.map`` over runs, so only the due runs
@@ -30,7 +37,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from rsprior_jax import acting, buffer, ddqn, priors
+from rsprior_jax import acting, alignment, buffer, ddqn, priors, probe
 from rsprior_jax.config import STATE_UPDATED, TrainConfig
 from rsprior_jax.envs import EnvState, NavEnv, make
 from rsprior_jax.networks import Decoder, QNet, StateNet, pose_features, reconstruction_loss
@@ -38,6 +45,19 @@ from rsprior_jax.sim.sensors import LIDAR_MAX_RANGE
 
 LOG_FIELDS = ("return", "length", "reached", "crashed", "env_step")
 PRIOR_TERMS = ("temporal_coherence", "proportionality", "causality", "repeatability", "regularisation", "total")
+# Measured at each State-Net update, per run (RunState.diagnostics, NaN until the first; chunk metrics
+# ["diagnostics"]). Probe states: the State-Net's states of the arena's fixed probe set (probe.probe_dataset).
+#   dynamics_pair_frac, causality_pair_frac: fraction of the eligible pairs in the proportionality/repeatability
+#     mask (valid i != j pairs) and in the causality mask (i != j pairs), mean over the update's gradient steps
+#   state_norm_mean: mean |s| of the probe states the Q-Net gets (after the alignment when align_states is on)
+#   state_std_min, state_std_max: smallest and largest per-dimension std of those probe states
+#   drift_residual, drift_scale: Procrustes fit of the update's new probe states onto the old (before any
+#     alignment): relative residual, and spread ratio new/old (alignment.procrustes)
+#   td_jump: TD loss of one fixed replay minibatch right after the update minus right before it
+#   probe_r2_*: held-out R^2 of a ridge read-out of probe.TARGETS from the probe states (probe.standardised_r2)
+DIAGNOSTICS = ("dynamics_pair_frac", "causality_pair_frac", "state_norm_mean", "state_std_min", "state_std_max",
+               "drift_residual", "drift_scale", "td_jump", *(f"probe_r2_{k}" for k in probe.TARGETS))
+TD_PROBE_SEED = 7  # the fixed replay minibatch of td_jump
 
 
 @struct.dataclass
@@ -63,6 +83,7 @@ class RunState:
     next_state_update: jax.Array  # [] int32 episode count that triggers the next update
     episode_log: dict  # LOG_FIELDS -> [episodes]
     prior_terms: dict  # PRIOR_TERMS -> last State-Net update's loss terms (autoencoder: all in "total")
+    diagnostics: dict  # DIAGNOSTICS -> [] float32 of the last State-Net update (NaN before the first)
 
 
 def chunk_limit(config: TrainConfig, max_steps: int) -> int:
@@ -95,6 +116,7 @@ class Trainer:
     sample_state_batch: Callable  # (replay, key) -> a State-Net training minibatch
     state_update: Callable  # (s_params, s_opt, replay, key, hypers) -> (s_params, s_opt, terms): one run's E steps
     refresh_features: Callable  # (s_params, replay) -> {"feat", "next_feat"}: one run's cached states recomputed
+    probe_scores: Callable = None  # RunState [R] -> {probe_r2_*: [R]}: the probe R^2 of any representation, now
 
 
 def make_train(config: TrainConfig) -> Trainer:
@@ -106,7 +128,8 @@ def make_train(config: TrainConfig) -> Trainer:
     # A frozen State-Net's states are kept in the replay (refreshed after each State-Net update),
     # so DDQN updates read them instead of running the State-Net on every minibatch.
     cached = config.cache_features and rep in STATE_UPDATED
-    state_net = StateNet(config.state_dim, config.modality, config.hidden, LIDAR_MAX_RANGE)
+    state_net = StateNet(config.state_dim, config.modality, config.hidden, LIDAR_MAX_RANGE, fusion=config.fusion,
+                         lidar_hidden=config.lidar_hidden, small_out_init=config.small_out_init)
     # The State-Net update's gradient steps may compute the same convolutions another way (conv_impl).
     state_net_update = state_net.clone(conv_impl=config.conv_impl)
     q_net = QNet(env.num_actions, tuple(config.q_hidden))
@@ -168,13 +191,14 @@ def make_train(config: TrainConfig) -> Trainer:
         log = {f: jnp.zeros((config.episodes,), jnp.int32 if f in ("length", "env_step") else jnp.float32)
                for f in LOG_FIELDS}
         prior_terms = {k: jnp.zeros((), jnp.float32) for k in PRIOR_TERMS}
+        diagnostics = {k: jnp.full((), jnp.nan, jnp.float32) for k in DIAGNOSTICS}
         return RunState(env=env_state, replay=buffer.init(transition_example(), N, config.buffer_capacity),
                         q_params=q_params, q_target=q_params, q_opt=q_opt, s_params=s_params, s_target=s_params,
                         s_opt=s_opt, key=k_run, hypers=hypers, env_steps=i0, q_updates=i0, episodes=i0,
                         state_updates=i0, next_state_update=jnp.int32(config.random_episodes),
-                        episode_log=log, prior_terms=prior_terms)
+                        episode_log=log, prior_terms=prior_terms, diagnostics=diagnostics)
 
-    def td_loss_fn(params, target_params, batch, h):
+    def td_loss_fn(params, target_params, batch, h, use_cache=True):
         if rep == "end_to_end":
             (s_p, q_p), (s_t, q_t) = params, target_params
         else:
@@ -183,7 +207,7 @@ def make_train(config: TrainConfig) -> Trainer:
         s_p = batch["s_params"] if s_p is None else s_p
         s_t = batch["s_params"] if s_t is None else s_t
         tgt = batch["target"]
-        if cached:
+        if cached and use_cache:
             feats = batch["feat"]
             next_online_f = next_target_f = batch["next_feat"]
         else:
@@ -268,67 +292,170 @@ def make_train(config: TrainConfig) -> Trainer:
             return buffer.sample(replay, key, config.state_batch_size)
         return buffer.sample_consecutive(replay, key, config.state_batch_size)
 
-    def state_loss(p, batch, hypers):
-        """The State-Net's training loss on a ``sample_state_batch`` batch -> (loss, PRIOR_TERMS terms)."""
+    def state_loss_and_fractions(p, batch, hypers, reg_sum_grad=True):
+        """``state_loss`` -> (loss, (PRIOR_TERMS terms, mask fractions {dynamics_pair_frac, causality_pair_frac})).
+
+        ``reg_sum_grad=False``: the w_reg_sum term is in the value but not in the gradient (the caller adds its
+        gradient with ``priors.add_kernel_sq_sum_grad``).
+        """
         if rep == "autoencoder":
             obs = batch["obs"]
             s = state_net_update.apply(p, obs["camera"], obs["lidar"], batch["target"] if multi else None)
             recon = decoder.apply({"params": p["decoder"]}, s)
             loss = reconstruction_loss(recon, obs["camera"], obs["lidar"], LIDAR_MAX_RANGE)
-            return loss, {k: loss if k == "total" else jnp.zeros_like(loss) for k in PRIOR_TERMS}
+            nan = jnp.full((), jnp.nan, jnp.float32)  # no pair masks
+            return loss, ({k: loss if k == "total" else jnp.zeros_like(loss) for k in PRIOR_TERMS},
+                          {"dynamics_pair_frac": nan, "causality_pair_frac": nan})
         first, second = batch
         valid = ~(first["terminated"] | first["truncated"])
         tgt = first["target"] if multi else None
-        s = state_net_update.apply(p, first["obs"]["camera"], first["obs"]["lidar"], tgt)
-        s_next = state_net_update.apply(p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt)
-        losses = priors.prior_losses(s, s_next, first["reward"], second["reward"], first["action"], valid,
-                                     config.prior_kind, hypers["reward_change_tol"], hypers["reward_diff_tol"])
-        return priors.total_loss(losses, {k: hypers[k] for k in priors.DEFAULT_WEIGHTS}, p)
+        s, branches = state_net_update.apply(p, first["obs"]["camera"], first["obs"]["lidar"], tgt, return_branches=True)
+        s_next, branches_next = state_net_update.apply(p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt,
+                                                       return_branches=True)
+        tols = priors.pair_thresholds(first["reward"], second["reward"], valid, hypers["dynamics_pair_frac"],
+                                      hypers["causality_pair_frac"], hypers["reward_change_tol"], hypers["reward_diff_tol"])
+        pairs = (first["reward"], second["reward"], first["action"], valid, config.prior_kind, *tols)
+        weights = {k: hypers[k] for k in priors.DEFAULT_WEIGHTS}
+        loss, terms = priors.total_loss(priors.prior_losses(s, s_next, *pairs), weights, p)
+        # The authors' regularisation scale, and the same priors on each branch's own prediction (both 0 by
+        # default). Where a weight is 0 the updates must be those of the plain method bit for bit. Measured:
+        # w_reg_sum * sum(k^2) in the differentiated loss, with w_reg_sum = 0, changed the updates in the last
+        # bits (presumably XLA combining its gradient with w_reg's, 2 c k + 0 k), so the State-Net update adds the
+        # w_reg_sum gradient itself (priors.add_kernel_sq_sum_grad); the branch priors sit behind a cond.
+        def branch_priors():
+            no_reg = {**weights, "w_reg": jnp.zeros_like(weights["w_reg"])}
+            return sum(priors.total_loss(priors.prior_losses(branches[k], branches_next[k], *pairs), no_reg, {})[0]
+                       for k in branches)
 
-    def state_update_one(s_params, s_opt, replay, key, hypers):
-        """E gradient steps of the State-Net loss, each on a fresh replay minibatch."""
+        zero = jnp.zeros((), jnp.float32)
+        reg_sum = hypers["w_reg_sum"] * priors.kernel_sq_sum(p)
+        loss = loss + (reg_sum if reg_sum_grad else jax.lax.stop_gradient(reg_sum))
+        loss = loss + jax.lax.cond(hypers["w_branch"] > 0, lambda: hypers["w_branch"] * branch_priors(), lambda: zero)
+        terms["total"] = loss
+        return loss, (terms, priors.mask_fractions(*pairs))
+
+    def state_loss(p, batch, hypers):
+        """The State-Net's training loss on a ``sample_state_batch`` batch -> (loss, PRIOR_TERMS terms)."""
+        loss, (terms, _) = state_loss_and_fractions(p, batch, hypers)
+        return loss, terms
+
+    def state_update_steps(s_params, s_opt, replay, key, hypers):
+        """E gradient steps of the State-Net loss, each on a fresh replay minibatch
+        -> (s_params, s_opt, last step's terms, mask fractions averaged over the steps)."""
 
         def one(carry, k):
             p, opt = carry
             batch = sample_state_batch(replay, k)
-            (_, terms), grads = jax.value_and_grad(state_loss, has_aux=True)(p, batch, hypers)
+            (_, aux), grads = jax.value_and_grad(state_loss_and_fractions, has_aux=True)(p, batch, hypers, rep != "priors")
+            if rep == "priors":
+                grads = priors.add_kernel_sq_sum_grad(grads, p, hypers["w_reg_sum"])
             updates, opt = s_tx.update(grads, opt, p)
-            return (optax.apply_updates(p, updates), opt), terms
+            return (optax.apply_updates(p, updates), opt), aux
 
-        (s_params, s_opt), terms = jax.lax.scan(one, (s_params, s_opt), jax.random.split(key, config.state_update_steps))
-        return s_params, s_opt, jax.tree_util.tree_map(lambda t: t[-1], terms)
+        (s_params, s_opt), (terms, fractions) = jax.lax.scan(one, (s_params, s_opt),
+                                                             jax.random.split(key, config.state_update_steps))
+        return (s_params, s_opt, jax.tree_util.tree_map(lambda t: t[-1], terms),
+                jax.tree_util.tree_map(lambda f: jnp.mean(f, 0), fractions))
+
+    def state_update_one(s_params, s_opt, replay, key, hypers):
+        """E gradient steps of the State-Net loss, each on a fresh replay minibatch."""
+        return state_update_steps(s_params, s_opt, replay, key, hypers)[:3]
+
+    # The arena's fixed probe set (a constant of the program), read by the diagnostics and the alignment;
+    # explored here for the representations with State-Net updates, on first use for the others.
+    probe_cache = {}
+
+    def probe_set():
+        if not probe_cache:
+            data = probe.probe_dataset(env, config.probe_size)
+            probe_cache.update(obs={"camera": data["camera"], "lidar": data["lidar"]}, pose=data["pose"],
+                               target=data["target"], truth=data["truth"])
+        return probe_cache
+
+    if rep in STATE_UPDATED:
+        probe_set()
+
+    def probe_states(s_params):
+        """Q-Net inputs [P, n] of the probe observations."""
+        data = jax.tree_util.tree_map(jnp.asarray, probe_set())
+        return features(s_params, data["obs"], data["pose"], data["target"])
+
+    def probe_r2(states):
+        r2 = probe.standardised_r2(states, jnp.asarray(probe_set()["truth"]), config.probe_size // 2)
+        return {f"probe_r2_{k}": r2[i] for i, k in enumerate(probe.TARGETS)}
+
+    def td_probe(s_params, q_params, q_target, replay, hypers):
+        """The TD loss of one fixed replay minibatch, states computed by `s_params` (not read from the cache)."""
+        batch = buffer.sample(replay, jax.random.PRNGKey(TD_PROBE_SEED), config.batch_size)
+        return td_loss_fn(q_params, q_target, dict(batch, s_params=s_params), hypers, use_cache=False)
+
+    def align(s_params, rot, t):
+        """`s_params` whose states are the old ones mapped by ``s @ rot + t`` (the autoencoder's decoder
+        takes the inverse map on its input, so its reconstructions stay the same)."""
+        fuse = s_params["params"]["fuse"]
+        kernel, bias = alignment.fold_into_dense(fuse["kernel"], fuse["bias"], rot, t)
+        out = {**s_params, "params": {**s_params["params"], "fuse": {**fuse, "kernel": kernel, "bias": bias}}}
+        if "decoder" in s_params:
+            dec = dict(s_params["decoder"])
+            for name in ("camera_dense", "lidar_dense"):
+                if name in dec:
+                    k, b = alignment.fold_into_input(dec[name]["kernel"], dec[name]["bias"], rot, t)
+                    dec[name] = {**dec[name], "kernel": k, "bias": b}
+            out["decoder"] = dec
+        return out
+
+    def after_update(old_params, new_params, fractions, q_params, q_target, replay, hypers):
+        """The update's DIAGNOSTICS, and the params the run keeps (aligned onto the old when align_states is on)."""
+        old, new = probe_states(old_params), probe_states(new_params)
+        rot, t, residual, scale_ratio = alignment.procrustes(new, old)
+        on = hypers["align_states"] > 0
+        params = jax.tree_util.tree_map(lambda a, b: jnp.where(on, a, b), align(new_params, rot, t), new_params)
+        states = jnp.where(on, alignment.apply(new, rot, t), new)
+        std = jnp.std(states, 0)
+        td_before = td_probe(old_params, q_params, q_target, replay, hypers)
+        td_after = td_probe(params, q_params, q_target, replay, hypers)
+        diag = {**fractions, "state_norm_mean": jnp.mean(jnp.linalg.norm(states, axis=-1)),
+                "state_std_min": jnp.min(std), "state_std_max": jnp.max(std), "drift_residual": residual,
+                "drift_scale": scale_ratio, "td_jump": td_after - td_before, **probe_r2(states)}
+        return params, {k: diag[k].astype(jnp.float32) for k in DIAGNOSTICS}
 
     def maybe_state_update(runs: RunState):
-        due = (runs.episodes >= runs.next_state_update) & (runs.next_state_update < config.episodes)
+        cap = runs.hypers["max_state_updates"]  # 0: unbounded
+        due = ((runs.episodes >= runs.next_state_update) & (runs.next_state_update < config.episodes)
+               & ((cap == 0) | (runs.state_updates.astype(jnp.float32) < cap)))
 
-        def updated(s_params, s_opt, replay, key, hypers):
+        def updated(s_params, s_opt, replay, key, hypers, q_params, q_target):
             k_use, k_next = jax.random.split(key)
-            s_params, s_opt, terms = state_update_one(s_params, s_opt, replay, k_use, hypers)
-            feats = refresh_features(s_params, replay) if cached else {}
-            return s_params, s_opt, terms, k_next, feats
+            new_params, s_opt, terms, fractions = state_update_steps(s_params, s_opt, replay, k_use, hypers)
+            new_params, diag = after_update(s_params, new_params, fractions, q_params, q_target, replay, hypers)
+            feats = refresh_features(new_params, replay) if cached else {}
+            return new_params, s_opt, terms, k_next, feats, diag
 
-        def unchanged(s_params, s_opt, replay, key, prior_terms):
-            return s_params, s_opt, prior_terms, key, ({k: replay.data[k] for k in ("feat", "next_feat")} if cached else {})
+        def unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics):
+            feats = {k: replay.data[k] for k in ("feat", "next_feat")} if cached else {}
+            return s_params, s_opt, prior_terms, key, feats, diagnostics
 
         def per_run(args):
-            s_params, s_opt, replay, key, hypers, prior_terms, is_due = args
-            return jax.lax.cond(is_due, lambda: updated(s_params, s_opt, replay, key, hypers),
-                                lambda: unchanged(s_params, s_opt, replay, key, prior_terms))
+            s_params, s_opt, replay, key, hypers, prior_terms, diagnostics, q_params, q_target, is_due = args
+            return jax.lax.cond(is_due, lambda: updated(s_params, s_opt, replay, key, hypers, q_params, q_target),
+                                lambda: unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics))
 
         def update(runs):
-            args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms, due)
+            args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms, runs.diagnostics,
+                    runs.q_params, runs.q_target, due)
             if config.state_update_mode == "map":
-                s_params, s_opt, terms, keys, feats = jax.lax.map(per_run, args)
+                s_params, s_opt, terms, keys, feats, diag = jax.lax.map(per_run, args)
             else:  # every run computes the update, the due ones keep it: one wide program instead of R narrow ones
-                def every_run(s_params, s_opt, replay, key, hypers, prior_terms, is_due):
-                    new = updated(s_params, s_opt, replay, key, hypers)
-                    old = unchanged(s_params, s_opt, replay, key, prior_terms)
+                def every_run(s_params, s_opt, replay, key, hypers, prior_terms, diagnostics, q_params, q_target, is_due):
+                    new = updated(s_params, s_opt, replay, key, hypers, q_params, q_target)
+                    old = unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics)
                     return jax.tree_util.tree_map(lambda a, b: jnp.where(is_due, a, b), new, old)
-                s_params, s_opt, terms, keys, feats = jax.vmap(every_run)(*args)
+                s_params, s_opt, terms, keys, feats, diag = jax.vmap(every_run)(*args)
             replay = runs.replay.replace(data={**runs.replay.data, **feats}) if cached else runs.replay
             return runs.replace(
                 s_params=s_params, s_target=s_params, s_opt=s_opt, prior_terms=terms, key=keys, replay=replay,
-                state_updates=runs.state_updates + due, next_state_update=runs.next_state_update + due * config.state_update_every)
+                diagnostics=diag, state_updates=runs.state_updates + due,
+                next_state_update=runs.next_state_update + due * config.state_update_every)
 
         return jax.lax.cond(jnp.any(due), update, lambda r: r, runs)
 
@@ -352,10 +479,15 @@ def make_train(config: TrainConfig) -> Trainer:
         runs, metrics = jax.lax.scan(step, runs, None, length=config.chunk_steps)
         metrics = jax.tree_util.tree_map(lambda m: jnp.sum(m, 0), metrics)
         metrics["prior_terms"] = runs.prior_terms
+        metrics["diagnostics"] = runs.diagnostics
         return runs, metrics
 
     def init(keys, hypers):
         return jax.vmap(init_one)(keys, hypers)
+
+    @jax.jit
+    def probe_scores(s_params):
+        return jax.vmap(lambda p: probe_r2(probe_states(p)))(s_params)
 
     def evaluate_one(run: RunState, key):
         """Greedy episodes from fresh starts, one per env slot; first episode of each slot counts."""
@@ -372,4 +504,5 @@ def make_train(config: TrainConfig) -> Trainer:
     return Trainer(config=config, env=env, init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0),
                    evaluate=jax.jit(evaluate), policy_features=features, state_net=state_net, q_net=q_net,
                    state_loss=state_loss, sample_state_batch=sample_state_batch, state_update=state_update_one,
-                   refresh_features=refresh_features)
+                   refresh_features=refresh_features,
+                   probe_scores=lambda runs: (probe_set(), probe_scores(runs.s_params))[1])
