@@ -7,16 +7,19 @@ On the CPU backend the results are not bit-identical across forced host device c
 the resume is compared on one device."""
 
 import csv
+import json
 import os
 import signal
 import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers import sweep
+from rsprior_jax.train import DIAGNOSTICS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GRID = "w_causality=5,15 w_repeatability=1,15"
@@ -134,3 +137,88 @@ def test_sharded_sweep_and_interrupted_resume_agree(tmp_path):
 
     r = _sweep(out, "--hyper", "lr_q=0.01")  # other arguments: refused, nothing touched
     assert r.returncode == 1 and "holds a different sweep" in r.stderr
+
+
+def test_parse_points():
+    points = sweep.parse_points([["base"], ["low_tol", "reward_change_tol=0.002"],
+                                 ["quantile", "dynamics_pair_frac=0.1", "causality_pair_frac=0.3"]])
+    assert points == [("base", {}), ("low_tol", {"reward_change_tol": 0.002}),
+                      ("quantile", {"dynamics_pair_frac": 0.1, "causality_pair_frac": 0.3})]
+    s = sweep.Sweep(C.preset("tiny"), {k: float(v) for k, v in C.hypers().items()}, {}, 3, named=points)
+    assert s.point_names == ["base", "low_tol", "quantile"] and s.num_runs == 9
+    assert s.axes == ["reward_change_tol", "dynamics_pair_frac", "causality_pair_frac"]
+    assert s.run_hypers(4)["reward_change_tol"] == 0.002 and s.run_hypers(0)["reward_change_tol"] == pytest.approx(0.05)
+    # the key of run r depends on its seed index only: every point sees the same seeds
+    keys, hyp = s.init_args(list(range(9)))
+    assert (keys[0] == keys[3]).all() and (keys[1] == keys[7]).all() and not (keys[0] == keys[1]).all()
+    assert hyp["dynamics_pair_frac"].tolist() == [0, 0, 0, 0, 0, 0, *[pytest.approx(0.1)] * 3]
+    assert "points" in s.manifest(3) and "points" not in sweep.Sweep(s.config, s.base_hypers, {"eps": [0.1]},
+                                                                      3).manifest(3)
+
+
+BASE = {k: float(v) for k, v in C.hypers().items()}
+
+
+@pytest.mark.parametrize("items, message", [
+    ([["a"], ["a", "eps=0.2"]], "point name 'a' is given twice"),
+    ([["a", "w_bogus=1"]], "unknown hyperparameter 'w_bogus' in point 'a'"),
+    ([["a", "eps=nan"]], "must be finite numbers >= 0"),
+    ([["a", "w_reg=-1"]], "must be finite numbers >= 0"),
+    ([["a", "eps=x"]], "must be a number"),
+    ([["a", "eps=2"]], "point 'a': hyperparameter eps=2.0 is invalid"),
+    ([["eps=0.2"]], "has no name"),
+    ([["a", "eps=0.2", "eps=0.3"]], "'eps' is given twice in point 'a'"),
+    ([["a", "eps"]], "must look like name=value"),
+    ([["a/b"]], "point name 'a/b' is invalid"),
+    ([["a"], ["b", "eps=0.1"]], "points 'a' and 'b' give the same hyperparameters"),  # eps=0.1 is the base
+    ([["a", "w_reg=1"], ["b", "w_reg=1.0"]], "points 'a' and 'b' give the same hyperparameters"),
+])
+def test_bad_points_fail_with_one_sentence(items, message):
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        sweep.parse_points(items, BASE)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--point", "a", "--point", "a", "eps=0.2"], "point name 'a' is given twice"),
+    (["--point", "a", "--point", "b", "eps=0.1"], "give the same hyperparameters"),
+    (["--point", "a", "--grid", "eps=0.1,0.2"], "not allowed with argument"),
+])
+def test_bad_points_on_the_cli_touch_nothing(tmp_path, extra, message):
+    out = tmp_path / "s"
+    r = subprocess.run([sys.executable, "-m", "rsprior_jax.sweep", "--preset", "tiny", "--out", str(out), *extra],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert not out.exists()
+
+
+def test_point_sweep_names_points_and_keeps_diagnostics(tmp_path):
+    out = tmp_path / "points"
+    args = [a for a in ARGS if a not in ("--grid", GRID)]
+    cmd = [sys.executable, "-m", "rsprior_jax.sweep", *args, "--out", str(out),
+           "--point", "base", "--point", "weak_causality", "w_causality=5", "w_repeatability=1"]
+    r = subprocess.run(cmd, cwd=ROOT, env=_env(1), capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "Best point:" in r.stdout
+    rows = _results(out)
+    assert {(k, row["point_name"]) for k, row in rows.items()} == {
+        (("0", "0"), "base"), (("0", "1"), "base"), (("1", "0"), "weak_causality"), (("1", "1"), "weak_causality")}
+    assert rows[("0", "0")]["w_causality"] == "15.0" and rows[("1", "0")]["w_causality"] == "5.0"
+    for (p, s), row in rows.items():
+        res = json.loads((out / "runs" / f"run_{int(p) * 2 + int(s):05d}.json").read_text())
+        assert res["point_name"] == row["point_name"] and res["state_updates"] >= 1
+        assert set(res["diagnostics"]) == set(DIAGNOSTICS)
+        assert all(v is not None and np.isfinite(v) for v in res["diagnostics"].values()), res["diagnostics"]
+        assert all(np.isfinite(float(row[k])) for k in DIAGNOSTICS)
+        assert len(res["success_curve"]) == len(res["crash_curve"]) == 1  # 16 episodes, windows of 50
+        assert res["crash_curve"][0] == pytest.approx(res["crash_ratio"])
+        assert "probe_scores" not in res  # the priors have State-Net updates: their probe R^2 is a diagnostic
+    summary = (out / "summary.md").read_text()
+    assert "| base |" in summary and "| weak_causality |" in summary and "heading probe R^2" in summary
+    with open(out / "points.csv") as f:
+        points = list(csv.DictReader(f))
+    assert [p["point_name"] for p in points] == ["base", "weak_causality"]
+    for p in points:
+        seeds = [float(v) for v in p["success_per_seed"].split(";")]
+        assert float(p["success_mean"]) == pytest.approx(np.mean(seeds))
+        assert float(p["success_mean_lo"]) <= float(p["success_mean"]) <= float(p["success_mean_hi"])
+    assert (out / "points.png").is_file()

@@ -3,28 +3,46 @@
     python -m rsprior_jax.sweep --env env1 --preset tiny --seeds 3 --out DIR \\
         --grid 'w_temporal=1,3 w_proportionality=5,15 w_causality=5,15 w_repeatability=5,15 w_reg=3'
 
-Every (grid point, seed) is one run of the training program. The runs are trained as one
+or over named points (arms), each the base hyperparameters with its own overrides::
+
+    python -m rsprior_jax.sweep --env env1 --seeds 8 --out DIR \\
+        --point base --point quantile dynamics_pair_frac=0.1 causality_pair_frac=0.3 \\
+        --point paper_schedule max_state_updates=2
+
+``--point NAME [k=v ...]`` (repeated) and ``--grid`` exclude each other: a sweep is either the
+Cartesian product of the grid's axes or the list of points given. A point without k=v is the base
+hyperparameters (``--preset``'s, with ``--hyper``). Names: letters, digits, ``_ - . +``; a
+repeated name, a repeated key in a point, an unknown hyperparameter, a bad value or two points
+with the same hyperparameters fail with one sentence (exit 2) before the folder is touched.
+Points set dynamic hyperparameters only, so all of them share one compiled program.
+
+Every (point, seed) is one run of the training program. The runs are trained as one
 compiled program: the hyperparameters are dynamic arguments with a leading run axis, so a
-chunk of runs is one ``vmap`` and the grid never recompiles. Runs are split into chunks that
+chunk of runs is one ``vmap`` and the sweep never recompiles. Runs are split into chunks that
 fit device memory (size from the state's exact byte count, overridable), and each chunk's
 run axis is sharded over all devices (``shard_map`` over a 1-D ``Mesh``; every device trains
 its own runs, no communication). Several hosts join through ``jax.distributed``
 (``--distributed``; the usual coordinator environment variables).
 
-Run r is grid point ``r // seeds`` with seed ``r % seeds``; its key depends on the seed
-index only (``fold_in(PRNGKey(base_seed), seed)``), so the grid points of one seed share
+Run r is point ``r // seeds`` with seed ``r % seeds``; its key depends on the seed
+index only (``fold_in(PRNGKey(base_seed), seed)``), so the points of one seed share
 initialisation and exploration noise (a paired comparison), and a run's results do not
 depend on the chunk it landed in or the number of devices.
 
 Sweep folder::
 
     sweep.json        the arguments (a rerun must match them; then finished runs are skipped)
-    runs/run_NNNNN.json   one file per finished run (written atomically when its chunk ends)
+    runs/run_NNNNN.json   one file per finished run (written atomically when its chunk ends): point
+                      (index), point_name, seed, hypers, the outcome (success_rate, crash_ratio, ...),
+                      state_updates, diagnostics (the last State-Net update's, ``train.DIAGNOSTICS``;
+                      null before the first), success_curve / crash_curve (per CURVE_WINDOW episodes),
+                      probe_scores (the final probe R^2, representations without State-Net updates)
     inflight/         orbax checkpoint of the chunk in flight, written on SIGINT/SIGTERM
     inflight.json     which runs (and chunk size) that checkpoint holds
-    results.csv       one row per (grid point, seed)  (written by sweep_report)
-    summary.md        grid points ranked by mean success (+- std over seeds), best weights named
-    heatmap.png       mean success over two grid axes (other axes averaged)
+    results.csv       one row per (point, seed), diagnostics columns included  (written by sweep_report)
+    points.csv        one row per point: aggregates over seeds with 95% bootstrap intervals
+    summary.md        points ranked by mean success (mean, IQM, CI, std, worst seed, crash, heading probe R^2)
+    heatmap.png       grid: mean success over two grid axes (other axes averaged); points: points.png instead
 """
 
 from __future__ import annotations
@@ -35,6 +53,7 @@ import itertools
 import json
 import math
 import os
+import re
 import sys
 import time
 
@@ -45,9 +64,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
-from rsprior_jax.drivers.sweep_report import WINDOW, write_report
+from rsprior_jax.drivers.sweep_report import CURVE_WINDOW, WINDOW, write_report
 from rsprior_jax.rundir import TrainingError, atomic_write, summarize_log
-from rsprior_jax.train import LOG_FIELDS, chunk_limit, make_train
+from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, chunk_limit, make_train
 
 def parse_grid(text: str | list[str]) -> dict[str, list[float]]:
     """'name=v1,v2 name2=v3' -> {name: [v1, v2], name2: [v3]}; names from ``config.DEFAULT_HYPERS``."""
@@ -81,6 +100,67 @@ def grid_points(grid: dict[str, list[float]]) -> list[dict[str, float]]:
     """The Cartesian product, first axis slowest."""
     names = list(grid)
     return [dict(zip(names, combo)) for combo in itertools.product(*(grid[n] for n in names))]
+
+
+POINT_NAME = re.compile(r"[A-Za-z0-9_.+-]+")
+
+
+def point_label(point: dict) -> str:
+    """A grid point's name: its axes as 'name=value name2=value2'."""
+    return " ".join(f"{k}={v:g}" for k, v in point.items())
+
+
+def parse_points(items, base: dict | None = None) -> list[tuple[str, dict[str, float]]]:
+    """Repeated ``--point NAME [k=v ...]`` -> [(name, {hyperparameter: value})], in the order given.
+
+    ``items``: one list of words per point (or one string per point). With ``base`` (the base
+    hyperparameters) two points that give the same hyperparameters are refused too. Raises
+    ValueError, one sentence, on anything else wrong.
+    """
+    points, seen = [], {}
+    for words in items:
+        words = str(words).split() if isinstance(words, str) else [w for x in words for w in str(x).split()]
+        if not words:
+            raise ValueError("a --point needs a name, e.g. --point base or --point low_tol reward_change_tol=0.002.")
+        name, pairs = words[0], words[1:]
+        if "=" in name:
+            raise ValueError(f"point {name!r} has no name; give it as --point NAME {name} ...")
+        if not POINT_NAME.fullmatch(name):
+            raise ValueError(f"point name {name!r} is invalid; use letters, digits and _ - . + only.")
+        if name in seen:
+            raise ValueError(f"point name {name!r} is given twice.")
+        over = {}
+        for item in pairs:
+            key, sep, value = item.partition("=")
+            if not sep or not key or not value:
+                raise ValueError(f"setting {item!r} of point {name!r} must look like name=value.")
+            if key not in C.DEFAULT_HYPERS:
+                raise ValueError(f"unknown hyperparameter {key!r} in point {name!r}; points set dynamic "
+                                 f"hyperparameters only: {', '.join(C.DEFAULT_HYPERS)}.")
+            if key in over:
+                raise ValueError(f"hyperparameter {key!r} is given twice in point {name!r}.")
+            x = C.parse_value("point value", f"{name}: {key}", value, 0.0)
+            if not math.isfinite(x) or x < 0:
+                raise ValueError(f"point value {name}: {key}={value} is invalid; values must be finite numbers >= 0.")
+            over[key] = x
+        try:
+            C.hypers(**over)  # range checks (eps, gamma in [0, 1], ...)
+        except ValueError as e:
+            raise ValueError(f"point {name!r}: {e}") from None
+        seen[name] = over
+        points.append((name, over))
+    if not points:
+        raise ValueError("no points given; use --point NAME [k=v ...] (repeated) or --grid.")
+    if base is not None:
+        full = {}
+        for name, over in points:
+            # compared as the float32 the runs get
+            key = tuple(sorted((k, float(np.float32(v))) for k, v in {**base, **over}.items()))
+            if key in full:
+                raise ValueError(f"points {full[key]!r} and {name!r} give the same hyperparameters; "
+                                 "drop one or make them differ.")
+            full[key] = name
+    return points
 
 
 def _tree_bytes(tree) -> int:
@@ -122,17 +202,30 @@ def auto_chunk_size(config, total_runs, n_devices, budget=None) -> int:
 
 @dataclasses.dataclass
 class Sweep:
-    """A planned sweep: static config, base hyperparameters, the grid and the seed count."""
+    """A planned sweep: static config, base hyperparameters, the grid or the named points, the seed count."""
 
     config: C.TrainConfig
     base_hypers: dict
     grid: dict
     seeds: int
     base_seed: int = 0
+    named: list | None = None  # [(name, {hyperparameter: value})] (``parse_points``); None: the grid's points
 
     @property
-    def points(self):
-        return grid_points(self.grid)
+    def points(self) -> list[dict]:
+        """Each point's overrides of the base hyperparameters."""
+        return [dict(over) for _, over in self.named] if self.named is not None else grid_points(self.grid)
+
+    @property
+    def point_names(self) -> list[str]:
+        return [name for name, _ in self.named] if self.named is not None else [point_label(p) for p in self.points]
+
+    @property
+    def axes(self) -> list[str]:
+        """The hyperparameters the points set (results.csv columns): the grid's axes, or every one a point sets."""
+        if self.named is None:
+            return list(self.grid)
+        return list(dict.fromkeys(k for _, over in self.named for k in over))
 
     @property
     def num_runs(self):
@@ -142,9 +235,12 @@ class Sweep:
         return {**{k: float(v) for k, v in self.base_hypers.items()}, **self.points[r // self.seeds]}
 
     def manifest(self, chunk_size):
-        return {"config": dataclasses.asdict(self.config),
-                "base_hypers": {k: float(v) for k, v in self.base_hypers.items()},
-                "grid": self.grid, "seeds": self.seeds, "base_seed": self.base_seed, "chunk_size": chunk_size}
+        out = {"config": dataclasses.asdict(self.config),
+               "base_hypers": {k: float(v) for k, v in self.base_hypers.items()},
+               "grid": self.grid, "seeds": self.seeds, "base_seed": self.base_seed, "chunk_size": chunk_size}
+        if self.named is not None:  # absent for a grid: the manifests of grid sweeps stay as they were
+            out["points"] = [[name, over] for name, over in self.named]
+        return out
 
     def init_args(self, members: list[int]) -> tuple:
         """``Trainer.init``'s arguments for runs `members` (host arrays): run r's key depends on its seed only."""
@@ -152,6 +248,16 @@ class Sweep:
                          for r in members])
         hyp = {k: np.array([self.run_hypers(r)[k] for r in members], np.float32) for k in C.DEFAULT_HYPERS}
         return keys, hyp
+
+
+def with_defaults(manifest: dict) -> dict:
+    """A stored sweep.json with the config fields and hyperparameters it predates filled by today's defaults
+    (they did not exist when it was written, and every new option is off at its default)."""
+    fields = {f.name: f.default for f in dataclasses.fields(C.TrainConfig) if f.default is not dataclasses.MISSING}
+    base = json.loads(json.dumps({"config": {k: v for k, v in fields.items() if k not in manifest["config"]},
+                                  "base_hypers": {k: float(v) for k, v in C.DEFAULT_HYPERS.items()}}))
+    return {**manifest, "config": {**base["config"], **manifest["config"]},
+            "base_hypers": {**base["base_hypers"], **manifest["base_hypers"]}}
 
 
 def _mesh():
@@ -187,12 +293,31 @@ def _compiled(trainer, mesh):
     return init, chunk
 
 
+def window_curve(values, k: int, window: int = CURVE_WINDOW) -> list[float]:
+    """Mean of `values`' first `k` entries per consecutive `window` (the last window may be shorter)."""
+    x = np.asarray(values, float)[:k]
+    return [float(x[i:i + window].mean()) for i in range(0, k, window)]
+
+
 def run_results(log, episodes, window=WINDOW):
-    """Per-run outcome (results.csv columns) from the episode log {field: [R, budget]} and counts [R]."""
+    """Per-run outcome (results.csv columns and the curves) from the episode log {field: [R, budget]} and counts [R]."""
     summary = summarize_log(log, episodes, window)
     return [{"success_rate": summary["last_success"][r], "crash_ratio": summary["last_crash"][r],
              "mean_return": summary["last_return"][r], "return_auc": summary["return_auc"][r],
-             "episodes": int(episodes[r])} for r in range(len(episodes))]
+             "episodes": int(episodes[r]), "curve_window": CURVE_WINDOW,
+             "success_curve": window_curve(log["reached"][r], int(episodes[r])),
+             "crash_curve": window_curve(log["crashed"][r], int(episodes[r]))} for r in range(len(episodes))]
+
+
+def json_safe(value):
+    """`value` with every non-finite float as None (JSON has no NaN), through dicts and lists."""
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
 
 
 def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: bool = False, progress: bool = True,
@@ -215,7 +340,7 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
         if chunk_size is None:
             chunk_size = old["chunk_size"]
         mine = json.loads(json.dumps(sweep.manifest(old["chunk_size"])))
-        if mine != old:
+        if mine != with_defaults(old):
             raise TrainingError(f"sweep folder {out!r} holds a different sweep (other grid, seeds or config); "
                                 "use another --out or pass --overwrite.")
     else:
@@ -272,8 +397,16 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                 sharding = NamedSharding(mesh, P("runs"))  # restore straight into place, no second copy
                 abstract = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding),
                                                   jax.eval_shape(init, *args))
-                runs = manager.restore(steps, args=ocp.args.StandardRestore(abstract))
-                log(f"continuing the interrupted chunk of runs {members[0]}..{members[-1]} at chunk step {steps}")
+                try:
+                    runs = manager.restore(steps, args=ocp.args.StandardRestore(abstract))
+                except (ValueError, KeyError, TypeError) as e:  # written by a version with another RunState
+                    log(f"the interrupted chunk's checkpoint does not fit this version's training state "
+                        f"({type(e).__name__}); training runs {members[0]}..{members[-1]} from their start")
+                    steps, elapsed, runs = 0, 0.0, None
+                    for step in manager.all_steps():
+                        manager.delete(step)
+                else:
+                    log(f"continuing the interrupted chunk of runs {members[0]}..{members[-1]} at chunk step {steps}")
         if runs is None:
             runs = init(*args)
         result = run_chunks(chunk_fn, runs, should_stop=stopping, signals=False, start=steps, limit=limit,
@@ -292,6 +425,11 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
             return False
         episodes = _to_host(runs.episodes)
         eplog = {f: _to_host(runs.episode_log[f]) for f in LOG_FIELDS}
+        diagnostics = {k: _to_host(runs.diagnostics[k]) for k in DIAGNOSTICS}
+        state_updates = _to_host(runs.state_updates)
+        # A representation without State-Net updates has no diagnostics: its probe R^2 is measured now.
+        probes = None if sweep.config.representation in C.STATE_UPDATED else \
+            {k: _to_host(v) for k, v in trainer.probe_scores(runs).items()}
         finite = np.ones(chunk_size, bool)
         for leaf in jax.tree_util.tree_leaves((runs.q_params, runs.s_params)):
             finite &= np.isfinite(_to_host(leaf)).reshape(chunk_size, -1).all(1)
@@ -299,8 +437,12 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
             for i, (r, res) in enumerate(zip(members, run_results(eplog, episodes))):
                 res.update(point=r // sweep.seeds, seed=r % sweep.seeds, diverged=bool(not finite[i]),
                            chunk=members[0], chunk_runs=len(members), chunk_wall_s=wall,
-                           wall_s_per_run=wall / len(members), hypers=sweep.run_hypers(r))
-                atomic_write(run_file(r), json.dumps(res))
+                           wall_s_per_run=wall / len(members), hypers=sweep.run_hypers(r),
+                           point_name=sweep.point_names[r // sweep.seeds], state_updates=int(state_updates[i]),
+                           diagnostics={k: float(diagnostics[k][i]) for k in DIAGNOSTICS})
+                if probes is not None:
+                    res["probe_scores"] = {k: float(v[i]) for k, v in probes.items()}
+                atomic_write(run_file(r), json.dumps(json_safe(res)))
             if os.path.isfile(inflight_path):
                 os.remove(inflight_path)
         for step in manager.all_steps():  # the finished chunk's in-flight state is not needed any more
@@ -334,9 +476,13 @@ def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m rsprior_jax.sweep", description=__doc__.splitlines()[0])
     p.add_argument("--env", default="env1", help="registered arena name or path of an arena MJCF")
     p.add_argument("--preset", default="default", help="config preset: default (GPU) or tiny (CPU)")
-    p.add_argument("--grid", nargs="+", required=True, metavar="NAME=V1,V2",
-                   help="grid axes, e.g. 'w_causality=5,15 w_repeatability=5,15'")
-    p.add_argument("--seeds", type=int, default=3, help="seeds per grid point")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--grid", nargs="+", metavar="NAME=V1,V2",
+                      help="grid axes, e.g. 'w_causality=5,15 w_repeatability=5,15'")
+    what.add_argument("--point", nargs="+", action="append", metavar="NAME [K=V ...]",
+                      help="a named point (repeat it): the base hyperparameters with these overrides, "
+                           "e.g. --point base --point low_tol reward_change_tol=0.002; not with --grid")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per point")
     p.add_argument("--seed", type=int, default=0, help="base random seed")
     p.add_argument("--episodes", type=int, default=None, help="episode budget per run")
     p.add_argument("--out", required=True, help="sweep folder")
@@ -357,10 +503,13 @@ def main(argv=None):
     try:
         from rsprior_jax import enable_compile_cache
         enable_compile_cache()
-        grid = parse_grid(args.grid)
+        grid = parse_grid(args.grid) if args.grid else {}
+        named = parse_points(args.point) if args.point else None
         if args.seeds < 1:
             raise ValueError(f"--seeds {args.seeds} is invalid; it must be a positive integer.")
         heat = tuple(args.heatmap.split(",")) if args.heatmap else None
+        if heat and named is not None:
+            raise ValueError("--heatmap names two grid axes; it needs --grid, not --point.")
         if heat and (len(heat) != 2 or any(a not in grid for a in heat)):
             raise ValueError(f"--heatmap {args.heatmap!r} must name two grid axes, e.g. {','.join(list(grid)[:2])}.")
         fields = C.parse_pairs(args.set, "--set")
@@ -368,7 +517,9 @@ def main(argv=None):
             fields["episodes"] = args.episodes
         cfg, hypers = C.build(args.preset, env=args.env, set=fields, env_set=args.env_set, hyper=args.hyper)
         base = {k: float(v) for k, v in hypers.items()}
-        sweep = Sweep(cfg, base, grid, args.seeds, args.seed)
+        if named is not None:
+            named = parse_points(args.point, base)  # now also: two points with the same hyperparameters
+        sweep = Sweep(cfg, base, grid, args.seeds, args.seed, named)
         t0 = time.perf_counter()
         rows = run_sweep(sweep, args.out, chunk_size=args.chunk_size, overwrite=args.overwrite,
                          progress=not args.no_progress, max_chunks=args.max_chunks)
@@ -377,7 +528,7 @@ def main(argv=None):
                 write_report(sweep, args.out, heat)
             print(f"sweep folder: {args.out} ({len(rows)} runs, {time.perf_counter() - t0:.1f} s)")
             with open(os.path.join(args.out, "summary.md")) as f:
-                print(next(line for line in f if line.startswith("Best weights")).strip())
+                print(next(line for line in f if line.startswith("Best point")).strip())
         return 0
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

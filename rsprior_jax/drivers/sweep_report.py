@@ -1,64 +1,172 @@
-"""The sweep's report: ``results.csv``, ``summary.md`` and ``heatmap.png`` from the per-run files."""
+"""The sweep's report: ``results.csv``, ``points.csv``, ``summary.md`` and ``heatmap.png`` / ``points.png``
+from the per-run files."""
 
 from __future__ import annotations
 
 import json
+import math
 import os
 
 import jax
 import numpy as np
 
+from rsprior_jax import stats
 from rsprior_jax.rundir import atomic_write, csv_text
+from rsprior_jax.train import DIAGNOSTICS
 
 # chunk: the first run of the chunk a run was trained in; chunk_wall_s: that chunk's wall time
 # (compile included); wall_s_per_run: chunk_wall_s over the chunk's real (unpadded) runs.
-RESULT_COLUMNS = ("point", "seed", "success_rate", "crash_ratio", "mean_return", "return_auc", "episodes",
-                  "diverged", "chunk", "chunk_runs", "chunk_wall_s", "wall_s_per_run")
+# state_updates: the run's State-Net updates; then train.DIAGNOSTICS of its last one (NaN before the
+# first). For a representation without State-Net updates the probe_r2_* columns hold the final probe
+# scores (Trainer.probe_scores) instead.
+RESULT_COLUMNS = ("point", "point_name", "seed", "success_rate", "crash_ratio", "mean_return", "return_auc",
+                  "episodes", "diverged", "chunk", "chunk_runs", "chunk_wall_s", "wall_s_per_run", "state_updates",
+                  *DIAGNOSTICS)
 WINDOW = 100  # final success / crash / return: over each run's last WINDOW training episodes
+CURVE_WINDOW = 50  # the run files' success_curve / crash_curve: means per CURVE_WINDOW episodes
+HEADING = "probe_r2_heading"
+
+
+def _number(value):
+    """A run file's value as a float (null -> NaN)."""
+    return float("nan") if value is None else float(value)
+
+
+def run_row(res: dict, axes) -> dict:
+    """One results.csv row {column: value} of a run file (files of older versions lack some fields: NaN)."""
+    row = {n: res["hypers"][n] for n in axes}
+    for c in RESULT_COLUMNS:
+        if c in ("point", "seed", "episodes", "chunk", "chunk_runs", "diverged"):
+            row[c] = res[c]
+        elif c == "state_updates":
+            row[c] = res.get(c, "")
+        elif c == "point_name":
+            row[c] = res.get(c, str(res["point"]))
+        elif c in DIAGNOSTICS:
+            row[c] = _number((res.get("diagnostics") or {}).get(c))
+        else:
+            row[c] = _number(res.get(c))
+    for k, v in (res.get("probe_scores") or {}).items():  # a representation without State-Net updates
+        if k in row and math.isnan(row[k]):
+            row[k] = _number(v)
+    return row
+
+
+def point_stats(rows: list[dict]) -> dict:
+    """Aggregates over one point's runs: success / crash ``stats.summarize_seeds``, std, worst seed,
+    heading probe R^2 mean, return AUC mean, diverged count."""
+    col = lambda k: np.array([r[k] for r in rows], float)
+    success, crash = col("success_rate"), col("crash_ratio")
+    finite = lambda x: x[np.isfinite(x)]
+    nanmean = lambda x: float(finite(x).mean()) if finite(x).size else float("nan")
+    return {"success": stats.summarize_seeds(success), "crash": stats.summarize_seeds(crash),
+            "success_std": float(np.std(finite(success))) if finite(success).size else float("nan"),
+            "success_worst": float(finite(success).min()) if finite(success).size else float("nan"),
+            "crash_std": float(np.std(finite(crash))) if finite(crash).size else float("nan"),
+            "heading_r2_mean": nanmean(col(HEADING)), "return_auc_mean": nanmean(col("return_auc")),
+            "diverged": int(sum(bool(r["diverged"]) for r in rows))}
 
 
 def write_report(sweep, out: str, heatmap_axes: tuple[str, str] | None = None) -> list[dict]:
-    """results.csv, summary.md and heatmap.png from the per-run files."""
-    names = list(sweep.grid)
+    """results.csv, points.csv, summary.md and heatmap.png (grid) / points.png (named points) from the run files."""
+    axes = sweep.axes
     rows = []
     for r in range(sweep.num_runs):
         with open(os.path.join(out, "runs", f"run_{r:05d}.json")) as f:
-            res = json.load(f)
-        rows.append({**{n: res["hypers"][n] for n in names}, **{c: res[c] for c in RESULT_COLUMNS}})
-    columns = (*names, *RESULT_COLUMNS)
+            rows.append(run_row(json.load(f), axes))
+    columns = (*axes, *RESULT_COLUMNS)
     atomic_write(os.path.join(out, "results.csv"), csv_text(columns, [[row[c] for c in columns] for row in rows]))
 
-    points = sweep.points
-    stats = []
+    points, names = sweep.points, sweep.point_names
+    hyp = [sweep.run_hypers(p * sweep.seeds) for p in range(len(points))]
+    per_point = []
     for p, point in enumerate(points):
-        mine = [row for row in rows if row["point"] == p]
-        agg = {k: (float(np.mean([m[k] for m in mine])), float(np.std([m[k] for m in mine])))
-               for k in ("success_rate", "crash_ratio", "mean_return", "return_auc")}
-        stats.append({"point": point, "agg": agg, "diverged": sum(m["diverged"] for m in mine)})
+        st = point_stats([row for row in rows if row["point"] == p])
+        per_point.append({"index": p, "name": names[p], "point": point, "hypers": hyp[p], **st})
     finite = lambda x, bad: x if x == x else bad  # a point without episodes (NaN) ranks last
-    ranked = sorted(stats, key=lambda s: (s["diverged"] > 0, -finite(s["agg"]["success_rate"][0], -1.0),
-                                          finite(s["agg"]["crash_ratio"][0], 2.0),
-                                          -finite(s["agg"]["return_auc"][0], -1e30)))
-    fmt = lambda ms: f"{ms[0]:.3f} +- {ms[1]:.3f}"
-    lines = [f"# Sweep on {sweep.config.env}: {len(points)} grid points x {sweep.seeds} seeds", "",
+    ranked = sorted(per_point, key=lambda s: (s["diverged"] > 0, -finite(s["success"]["mean"], -1.0),
+                                              finite(s["crash"]["mean"], 2.0), -finite(s["return_auc_mean"], -1e30)))
+
+    pcols = ("point", "point_name", *axes)
+    point_rows = []
+    for st in per_point:
+        fields = {"point": st["index"], "point_name": st["name"], **{n: st["hypers"][n] for n in axes},
+                  **stats.summary_csv_fields(st["success"], "success"), "success_std": st["success_std"],
+                  "success_worst": st["success_worst"], **stats.summary_csv_fields(st["crash"], "crash"),
+                  "crash_std": st["crash_std"], "probe_r2_heading_mean": st["heading_r2_mean"],
+                  "return_auc_mean": st["return_auc_mean"], "diverged": st["diverged"]}
+        pcols = tuple(fields)
+        point_rows.append([fields[c] for c in pcols])
+    atomic_write(os.path.join(out, "points.csv"), csv_text(pcols, point_rows))
+
+    f2 = lambda x: "n/a" if x != x else f"{x:.2f}"
+    kind = "grid points" if sweep.named is None else "points"
+    lines = [f"# Sweep on {sweep.config.env} ({sweep.config.representation}): {len(points)} {kind} x "
+             f"{sweep.seeds} seeds", "",
              f"Ranked by mean success rate over each run's last {WINDOW} training episodes (ties: lower crash ratio, "
-             "higher return AUC; points with a diverged run last); +- is the std over seeds. Return AUC is the mean "
-             "episode return over all of a run's training episodes.", "",
-             "| rank | " + " | ".join(names) + " | success | crash | return (last) | return AUC | diverged |",
-             "| ---: | " + " | ".join("---:" for _ in names) + " | ---: | ---: | ---: | ---: | ---: |"]
+             "higher return AUC; points with a diverged run last). Mean and IQM over seeds with 95% "
+             "stratified-bootstrap intervals (rliable, percentile); std and worst seed over the finite seeds; "
+             "heading probe R^2: the held-out R^2 of the ridge probe of heading error from the state on the "
+             "arena's fixed probe set (after the last State-Net update, or at the end for a representation "
+             "without updates). Per-seed values of every column are in results.csv; aggregates in points.csv.", ""]
+    head = ["rank", "point", *axes, "success mean [95% CI]", "IQM [95% CI]", "std", "worst seed",
+            "crash mean [95% CI]", "heading probe R^2", "return AUC", "diverged", "success per seed"]
+    lines += ["| " + " | ".join(head) + " |",
+              "| ---: | --- | " + " | ".join("---:" for _ in head[2:-1]) + " | --- |"]
     for rank, st in enumerate(ranked, 1):
-        lines.append(f"| {rank} | " + " | ".join(f"{st['point'][n]:g}" for n in names) + " | " +
-                     " | ".join(fmt(st["agg"][k]) for k in ("success_rate", "crash_ratio", "mean_return", "return_auc"))
-                     + f" | {st['diverged']} |")
-    best = ranked[0]["point"]
-    lines += ["", "Best weights: " + ", ".join(f"{n}={best[n]:g}" for n in names) +
-              f" (success {fmt(ranked[0]['agg']['success_rate'])}).",
-              "", f"Wall time: {sum({row['chunk']: row['chunk_wall_s'] for row in rows}.values()):.1f} s of "
-              "chunk time on "
-              f"{jax.device_count()} x {jax.devices()[0].device_kind}."]
+        s_, c_ = st["success"], st["crash"]
+        cells = [str(rank), st["name"], *(f"{st['hypers'][n]:g}" for n in axes),
+                 stats.fmt_interval(s_["mean"], s_["mean_ci"]), stats.fmt_interval(s_["iqm"], s_["iqm_ci"]),
+                 f2(st["success_std"]), f2(st["success_worst"]), stats.fmt_interval(c_["mean"], c_["mean_ci"]),
+                 f2(st["heading_r2_mean"]), f2(st["return_auc_mean"]), str(st["diverged"]),
+                 stats.fmt_per_seed(s_["per_seed"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    best = ranked[0]
+    settings = ", ".join(f"{n}={best['hypers'][n]:g}" for n in axes) or "the base hyperparameters"
+    lines += ["", f"Best point: {best['name']} ({settings}; success "
+              f"{stats.fmt_interval(best['success']['mean'], best['success']['mean_ci'])}, "
+              f"{best['success']['n']} seeds)."]
+    if sweep.named is None:
+        lines.append("Best weights: " + ", ".join(f"{n}={best['point'][n]:g}" for n in axes) + ".")
+    if sweep.seeds < stats.FEW_SEEDS:
+        lines += ["", f"With {sweep.seeds} seeds per point the bootstrap intervals are coarse and tend to be "
+                  "too narrow."]
+    lines += ["", f"Wall time: {sum({row['chunk']: row['chunk_wall_s'] for row in rows}.values()):.1f} s of "
+              f"chunk time on {jax.device_count()} x {jax.devices()[0].device_kind}."]
     atomic_write(os.path.join(out, "summary.md"), "\n".join(lines) + "\n")
-    _heatmap(sweep, stats, os.path.join(out, "heatmap.png"), heatmap_axes)
+    if sweep.named is None:
+        legacy = [{"point": st["point"], "agg": {"success_rate": (st["success"]["mean"], st["success_std"])}}
+                  for st in per_point]
+        _heatmap(sweep, legacy, os.path.join(out, "heatmap.png"), heatmap_axes)
+    else:
+        _points_chart(sweep, per_point, os.path.join(out, "points.png"))
     return rows
+
+
+def _points_chart(sweep, per_point, png):
+    """Mean success per named point with its 95% interval, and each seed as a dot."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(4.5, 0.8 * len(per_point) + 2), 4.2))
+    for i, st in enumerate(per_point):
+        s_ = st["success"]
+        lo, hi = s_["mean_ci"]
+        if s_["mean"] == s_["mean"]:
+            ax.bar(i, s_["mean"], color="C0", alpha=0.6)
+            if lo == lo and hi == hi:
+                ax.errorbar(i, s_["mean"], yerr=[[s_["mean"] - lo], [hi - s_["mean"]]], color="k", capsize=4)
+        seeds = np.array(s_["per_seed"], float)
+        ax.plot(np.full(seeds.shape, i), seeds, "o", color="C1", ms=3)
+    ax.set_xticks(range(len(per_point)), [st["name"] for st in per_point], rotation=30, ha="right")
+    ax.set_ylabel(f"success rate (last {WINDOW} episodes)")
+    ax.set_ylim(0, 1.02)
+    ax.set_title(f"{sweep.config.env}: mean over {sweep.seeds} seeds, 95% CI, seeds as dots")
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
 
 
 def _heatmap(sweep, stats, png, axes=None):
