@@ -3,11 +3,14 @@
 Run folder::
 
     config.json      static config, hyperparameters, seed, versions
-    metrics.csv      one row per chunk (pooled over seeds); deterministic for a seed
+    metrics.csv      one row per chunk (pooled over seeds; State-Net diagnostics: mean over the seeds
+                     that have had an update, NaN before the first); deterministic for a seed
     timing.csv       wall time and env-steps/s per chunk
     episodes.csv     one row per (seed, episode)
-    eval.json        final greedy evaluation per seed
-    curves.png       success rate and crash ratio (rolling 100 episodes), mean +- std over seeds
+    eval.json        last-100-episode summary and final greedy evaluation per seed, and under
+                     ``aggregates`` their mean, IQM and 95% bootstrap intervals over seeds
+    curves.png       success rate, crash ratio and return per 50-episode window: mean over seeds with a
+                     95% bootstrap band
     tb/              TensorBoard events
     checkpoints/     orbax checkpoints of the full training state (replay included)
 
@@ -25,14 +28,14 @@ import os
 import jax
 import numpy as np
 
-from rsprior_jax.config import TrainConfig
-from rsprior_jax.train import LOG_FIELDS, PRIOR_TERMS, init_args, make_train
+from rsprior_jax.config import TrainConfig, hypers as checked_hypers
+from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, PRIOR_TERMS, init_args, make_train
 
 EPISODE_COLUMNS = ("seed", "episode", *LOG_FIELDS)
 # The prior-loss terms keep their names; only "total" is spelt prior_total beside td_loss.
 LOSS_COLUMNS = ("td_loss", *("prior_total" if t == "total" else t for t in PRIOR_TERMS))
 METRIC_COLUMNS = ("chunk", "env_steps", "episodes", "mean_return", "success_rate", "crash_ratio", *LOSS_COLUMNS,
-                  "state_updates")
+                  "state_updates", *DIAGNOSTICS)
 # Wall-clock figures differ between identical runs, so they live apart from metrics.csv.
 TIMING_COLUMNS = ("chunk", "env_steps", "seconds", "env_steps_per_s")
 
@@ -63,6 +66,29 @@ def read_rows(path: str, upto: int | None = None) -> list[list[str]]:
     with open(path) as f:
         rows = list(csv.reader(f))[1:]
     return rows if upto is None else [r for r in rows if int(r[0]) <= upto]
+
+
+def read_metric_rows(path: str, upto: int | None = None) -> list[list[str]]:
+    """``metrics.csv`` rows in today's ``METRIC_COLUMNS`` order (columns a folder predates: 'nan')."""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    rows = [[r.get(c) or "nan" for c in METRIC_COLUMNS] for r in rows]
+    return rows if upto is None else [r for r in rows if int(r[0]) <= upto]
+
+
+# eval.json keys whose per-seed values get ``aggregates`` (``seed_aggregates``).
+AGGREGATED = ("last_success", "last_crash", "eval_success", "eval_crash")
+
+
+def seed_aggregates(summary: dict, keys=AGGREGATED) -> dict:
+    """{key: ``stats.summarize_seeds`` of ``summary[key]`` (the per-seed values)}, intervals as [lo, hi] lists."""
+    from rsprior_jax import stats
+
+    out = {}
+    for key in keys:
+        agg = stats.summarize_seeds(summary[key])
+        out[key] = {k: list(v) if isinstance(v, tuple) else v for k, v in agg.items()}
+    return out
 
 
 def prepare_folder(out: str, resume: bool, overwrite: bool) -> None:
@@ -101,7 +127,9 @@ def load_config(out: str) -> tuple[TrainConfig, dict, int]:
     cfg["env_overrides"] = tuple(tuple(kv) if not isinstance(kv[1], list) else (kv[0], tuple(map(tuple, kv[1])))
                                  for kv in cfg["env_overrides"])
     cfg["q_hidden"] = tuple(cfg["q_hidden"])
-    return TrainConfig(**cfg), payload["hypers"], payload["seed"]
+    # A folder written before a hyperparameter existed ran with it off: today's default (every new one is off).
+    stored = {k: float(v) for k, v in checked_hypers(**payload["hypers"]).items()}
+    return TrainConfig(**cfg), stored, payload["seed"]
 
 
 def episode_log(runs) -> tuple[dict, np.ndarray]:

@@ -1,4 +1,7 @@
-"""Figures of runs and studies from host arrays (matplotlib, Agg backend): learning curves, comparisons."""
+"""Figures of runs and studies from host arrays (matplotlib, Agg backend): learning curves, comparisons.
+
+Learning curves are the mean over seeds per window of episodes with a 95% stratified-bootstrap band
+over seeds (``stats.curve_band``), computed from the episode log arrays, never read back from a CSV."""
 
 from __future__ import annotations
 
@@ -13,31 +16,42 @@ def rolling(x, window):
     return (c[idx] - c[lo]) / (idx - lo)
 
 
-def _seed_curves(log: dict, n, field: str, window: int) -> np.ndarray:
-    """[R, min(n)] rolling means of one episode-log field, each seed's first min(n) episodes."""
-    k = int(np.min(n))
-    return np.stack([rolling(np.asarray(log[field][s][:k], float), window) for s in range(len(n))])
+CURVE_WINDOW = 50  # episodes per point of a learning curve (the bootstrap band is per window)
+FIELDS = (("reached", "success rate"), ("crashed", "crash ratio"), ("return", "return"))
+
+
+def per_episode(log: dict, n, field: str) -> np.ndarray:
+    """[R, max(n)] one episode-log field per seed, NaN after a seed's last completed episode."""
+    n = np.asarray(n, int)
+    out = np.full((len(n), int(n.max()) if len(n) else 0), np.nan)
+    for s in range(len(n)):
+        out[s, :n[s]] = np.asarray(log[field][s][:n[s]], float)
+    return out
 
 
 def _plot_runs(axes, log, n, label, window, alpha):
-    """Success, crash and return curves of one run folder's seeds on `axes`, mean +- std over seeds."""
-    for ax, field in zip(axes, ("reached", "crashed", "return")):
-        curves = _seed_curves(log, n, field, window)
-        mean, std = curves.mean(0), curves.std(0)
-        x = np.arange(1, curves.shape[1] + 1)
-        (line,) = ax.plot(x, mean, label=label)
-        ax.fill_between(x, mean - std, mean + std, alpha=alpha, color=line.get_color())
+    """Success, crash and return of one run folder's seeds on `axes`: the mean over seeds per `window`
+    episodes with its 95% stratified-bootstrap band over seeds (``stats.curve_band``), over the episodes
+    every seed has completed."""
+    from rsprior_jax import stats
+
+    for ax, (field, _) in zip(axes, FIELDS):
+        curves = per_episode(log, n, field)[:, :int(np.min(n))]  # the episodes every seed has
+        mean, lo, hi = stats.curve_band(curves, window)
+        x = stats.window_centers(curves.shape[1], window) + 1  # episodes counted from 1
+        (line,) = ax.plot(x, mean, marker="." if len(x) < 30 else None, label=label)
+        ax.fill_between(x, lo, hi, alpha=alpha, color=line.get_color(), linewidth=0)
 
 
 def _label_axes(axes, window):
-    for ax, label in zip(axes, ("success rate", "crash ratio", "return")):
+    for ax, (_, label) in zip(axes, FIELDS):
         ax.set_xlabel("episode")
-        ax.set_ylabel(f"{label} (rolling {window})")
+        ax.set_ylabel(f"{label} (per {window} episodes)")
         ax.grid(alpha=0.3)
 
 
-def learning_curves(log: dict, n, png, title="", window=100):
-    """Success rate, crash ratio and return vs episode, mean +- std over seeds.
+def learning_curves(log: dict, n, png, title="", window=CURVE_WINDOW):
+    """Success rate, crash ratio and return vs episode: mean over seeds per `window` episodes, 95% bootstrap band.
 
     ``log``: episode log {field: [R, episodes]} (``rundir.episode_log``); ``n`` [R]: episodes done per seed.
     """
@@ -47,8 +61,8 @@ def learning_curves(log: dict, n, png, title="", window=100):
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     if len(n) and int(np.min(n)) > 0:
-        _plot_runs(axes, log, n, f"mean of {len(n)} seeds", window, 0.25)
-        axes[0].legend()
+        _plot_runs(axes, log, n, f"mean of {len(n)} seeds, 95% bootstrap band", window, 0.25)
+        axes[0].legend(fontsize=8)
     _label_axes(axes, window)
     fig.suptitle(title)
     fig.tight_layout()
@@ -56,9 +70,9 @@ def learning_curves(log: dict, n, png, title="", window=100):
     plt.close(fig)
 
 
-def compare_curves(groups: dict, png, title="", window=100):
+def compare_curves(groups: dict, png, title="", window=CURVE_WINDOW):
     """Several runs' learning curves on shared axes: {label: (episode log, episodes per seed)} -> success,
-    crash, return (rolling `window` episodes), mean +- std over each run's seeds."""
+    crash, return per `window` episodes, mean over each run's seeds with a 95% bootstrap band."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -18,7 +18,7 @@ from rsprior_jax import config as C
 from rsprior_jax import rundir
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
 from rsprior_jax.rundir import LOSS_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, TrainingError, atomic_write, csv_text
-from rsprior_jax.train import PRIOR_TERMS, chunk_limit, init_args, make_train
+from rsprior_jax.train import DIAGNOSTICS, PRIOR_TERMS, chunk_limit, init_args, make_train
 
 __all__ = ["train", "TrainingError", "METRIC_COLUMNS", "TIMING_COLUMNS"]
 
@@ -34,6 +34,9 @@ def _row(chunk, runs, m, num_envs) -> dict:
            "td_loss": float(m["td_loss_sum"].sum() / max(m["td_updates"].sum(), 1))}
     row.update({column: float(m["prior_terms"][term].mean()) for column, term in zip(LOSS_COLUMNS[1:], PRIOR_TERMS)})
     row["state_updates"] = float(np.asarray(runs.state_updates).mean())
+    for name in DIAGNOSTICS:  # mean over the seeds that have had a State-Net update; NaN before any has
+        values = np.asarray(m["diagnostics"][name], float)
+        row[name] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
     return row
 
 
@@ -81,7 +84,7 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
         start = manager.latest_step()
         abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, runs)
         runs = manager.restore(start, args=ocp.args.StandardRestore(abstract))
-        rows = rundir.read_rows(metrics_csv, upto=start)
+        rows = rundir.read_metric_rows(metrics_csv, upto=start)
         timing = rundir.read_rows(timing_csv, upto=start) if os.path.isfile(timing_csv) else []
         log(f"resumed {out} at chunk {start} ({int(np.asarray(runs.episodes).min())} episodes)")
 
@@ -107,7 +110,8 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
         for name in METRIC_COLUMNS[1:]:
             value = row[name]
             if value == value:
-                writer.add_scalar(f"{'losses' if name in LOSS_COLUMNS else 'charts'}/{name}", value, row["env_steps"])
+                group = "losses" if name in LOSS_COLUMNS else "diagnostics" if name in DIAGNOSTICS else "charts"
+                writer.add_scalar(f"{group}/{name}", value, row["env_steps"])
         atomic_write(metrics_csv, csv_text(METRIC_COLUMNS, rows))
         atomic_write(timing_csv, csv_text(TIMING_COLUMNS, timing))
         writer.add_scalar("charts/env_steps_per_s", steps_per_chunk / seconds, row["env_steps"])
@@ -139,6 +143,7 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
     summary.update(ev)
     summary["eval_success_mean"] = float(np.mean(ev["eval_success"]))
     summary["eval_crash_mean"] = float(np.mean(ev["eval_crash"]))
+    summary["aggregates"] = rundir.seed_aggregates(summary)  # mean, IQM, 95% CI over seeds; per-seed values kept
     atomic_write(os.path.join(out, "eval.json"), json.dumps(summary, indent=2))
     from rsprior_jax.drivers.plots import learning_curves
     learning_curves(log_arrays, n, os.path.join(out, "curves.png"), title=f"{config.env} ({config.representation})")
