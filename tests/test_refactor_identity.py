@@ -31,11 +31,24 @@ def _run(out):
     return got
 
 
+def _columns(text, names):
+    """CSV `text` with only the columns `names`, in that order (lines read back in text mode end in "\\n")."""
+    import csv
+    import io
+
+    rows = list(csv.reader(io.StringIO(text)))
+    index = [rows[0].index(n) for n in names]
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows([[row[i] for i in index] for row in rows])
+    return buf.getvalue()
+
+
 def test_tiny_run_matches_reference(tmp_path):
     with open(REFERENCE) as f:
         ref = json.load(f)
     got = _run(str(tmp_path / "run"))
-    assert got["metrics.csv"] == ref["metrics.csv"]
+    # Columns added to metrics.csv after the reference was stored are left out of the comparison.
+    assert _columns(got["metrics.csv"], ref["metrics.csv"].splitlines()[0].split(",")) == ref["metrics.csv"]
     assert got["episodes.csv"] == ref["episodes.csv"]
     assert got["eval"] == ref["eval"]
 
