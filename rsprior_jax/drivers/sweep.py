@@ -341,8 +341,8 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
             chunk_size = old["chunk_size"]
         mine = json.loads(json.dumps(sweep.manifest(old["chunk_size"])))
         if mine != with_defaults(old):
-            raise TrainingError(f"sweep folder {out!r} holds a different sweep (other grid or points, seeds or config); "
-                                "use another --out or pass --overwrite.")
+            raise TrainingError(f"sweep folder {out!r} holds a different sweep (other grid or points, seeds or "
+                                "config); use another --out or pass --overwrite.")
     else:
         if os.path.exists(out) and os.listdir(out):
             if not overwrite:
