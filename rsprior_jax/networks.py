@@ -45,11 +45,12 @@ class PatchConv(nn.Module):
         if padding == "CIRCULAR":  # as nn.Conv: wrap-pad ((k - 1) // 2, k // 2), then VALID
             x = jnp.pad(x, [(0, 0), *[((k - 1) // 2, k // 2) for k in window], (0, 0)], mode="wrap")
             padding = "VALID"
-        spatial = "DHW"[-len(window):]
+        spatial = "DHW"[-len(window) :]
         dims = (f"N{spatial}C", f"OI{spatial}", f"N{spatial}C")
         # HIGHEST: the patches are exact copies of the inputs (a TF32 extraction would round them).
-        patches = jax.lax.conv_general_dilated_patches(x, window, tuple(self.strides), padding, dimension_numbers=dims,
-                                                       precision=jax.lax.Precision.HIGHEST)
+        patches = jax.lax.conv_general_dilated_patches(
+            x, window, tuple(self.strides), padding, dimension_numbers=dims, precision=jax.lax.Precision.HIGHEST
+        )
         return patches @ jnp.moveaxis(kernel, -2, 0).reshape(-1, self.features) + bias  # patches: channel-major
 
 
@@ -136,14 +137,15 @@ class StateNet(nn.Module):
         if "camera" in self.modality:
             branches["camera"] = CameraBranch(self.state_dim, self.hidden, self.conv_impl, name="camera")(camera)
         if "lidar" in self.modality:
-            branches["lidar"] = LidarBranch(self.state_dim, self.lidar_hidden or self.hidden, self.lidar_max_range,
-                                            self.conv_impl, name="lidar")(lidar)
+            branches["lidar"] = LidarBranch(
+                self.state_dim, self.lidar_hidden or self.hidden, self.lidar_max_range, self.conv_impl, name="lidar"
+            )(lidar)
         parts = [_normalise(x, self.fusion) for x in branches.values()]
         if target is not None:
             parts.append(target)
         kernel_init = nn.initializers.lecun_normal()
         if self.small_out_init:
-            kernel_init = nn.initializers.variance_scaling(SMALL_OUT_INIT_SCALE ** 2, "fan_in", "truncated_normal")
+            kernel_init = nn.initializers.variance_scaling(SMALL_OUT_INIT_SCALE**2, "fan_in", "truncated_normal")
         state = nn.Dense(self.state_dim, kernel_init=kernel_init, name="fuse")(jnp.concatenate(parts, -1))
         return (state, branches) if return_branches else state
 

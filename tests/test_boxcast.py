@@ -28,12 +28,14 @@ def _pair(name, **kw):
 
 def _sensor_fn(env):
     """Poses [N, 3] -> (lidar [N, B], camera [N, H, W, 3], camera hit dist [N, P], hit geom [N, P])."""
+
     def one(pose):
         obs = env.observe(pose, jnp.bool_(False), None)
         rot = sensors._rot_z(pose[2])
         origin = jnp.concatenate([pose[:2], jnp.zeros(1)]) + rot @ env.spec.camera_offset
         dist, geom = env.scene.cast_camera(origin, env._pixels @ rot.T)
         return obs["lidar"], obs["camera"], dist, geom
+
     return jax.jit(jax.vmap(one))
 
 
@@ -86,10 +88,23 @@ def test_grazing_and_corner_rays():
     a, b = _pair("env3")
     # env3 obstacle: x in [-0.1, 0.3], y in [-0.3, 0.3], z in [0, 0.4]; room faces at +-1.5.
     h = float(a.spec.lidar_offset[2])
-    origins = [(-1.0, 0.3, h), (-1.0, -0.3, h), (0.3, -1.0, h), (-0.1, 1.0, h), (0.0, 0.0, h), (-1.5, 0.0, h),
-               (1.5, 1.5, h), (-1.0, 1.0, h), (0.3, 0.3, h)]
-    angles = np.concatenate([np.arange(0, 360, 45.0), [math.degrees(math.atan2(0.3 - 1.0, 0.3 + 1.0)),
-                                                      math.degrees(math.atan2(1.5 - 0.3, 1.5 - 0.3))]])
+    origins = [
+        (-1.0, 0.3, h),
+        (-1.0, -0.3, h),
+        (0.3, -1.0, h),
+        (-0.1, 1.0, h),
+        (0.0, 0.0, h),
+        (-1.5, 0.0, h),
+        (1.5, 1.5, h),
+        (-1.0, 1.0, h),
+        (0.3, 0.3, h),
+    ]
+    angles = np.concatenate(
+        [
+            np.arange(0, 360, 45.0),
+            [math.degrees(math.atan2(0.3 - 1.0, 0.3 + 1.0)), math.degrees(math.atan2(1.5 - 0.3, 1.5 - 0.3))],
+        ]
+    )
     dirs2 = np.stack([np.cos(np.deg2rad(angles)), np.sin(np.deg2rad(angles))], -1).astype(np.float32)
     lidar_a = jax.jit(a.scene.cast_lidar)
     lidar_b = jax.jit(b.scene.cast_lidar)
@@ -101,8 +116,13 @@ def test_grazing_and_corner_rays():
         da, db = np.asarray(lidar_a(o, jnp.asarray(dirs2))), np.asarray(lidar_b(o, jnp.asarray(dirs2)))
         np.testing.assert_allclose(db, da, atol=TOL, rtol=0, err_msg=str(o))
         to_top = top - np.asarray(o)
-        d3 = np.concatenate([np.concatenate([dirs2, np.zeros((len(dirs2), 1), np.float32)], -1),
-                             to_top / np.linalg.norm(to_top, axis=-1, keepdims=True), [[0, 0, 1], [0, 0, -1]]])
+        d3 = np.concatenate(
+            [
+                np.concatenate([dirs2, np.zeros((len(dirs2), 1), np.float32)], -1),
+                to_top / np.linalg.norm(to_top, axis=-1, keepdims=True),
+                [[0, 0, 1], [0, 0, -1]],
+            ]
+        )
         d3 = jnp.asarray(d3, jnp.float32)
         (da, ga), (db, gb) = cam_a(o, d3), cam_b(o, d3)
         np.testing.assert_allclose(np.asarray(db), np.asarray(da), atol=TOL, rtol=0, err_msg=str(o))
@@ -147,7 +167,9 @@ def test_custom_arena_rotated_low_sphere_tilted_open(tmp_path):
     path.write_text(_CUSTOM.format(waffle=os.path.join(envs.ASSETS, "waffle.xml")))
     a, b = (envs.make(str(path), raycast=r, n_beams=180, camera_width=24, camera_height=16) for r in ("mjx", "boxes"))
     rng = np.random.default_rng(3)
-    poses = np.concatenate([rng.uniform(-1.4, 1.4, (200, 2)), rng.uniform(-np.pi, np.pi, (200, 1))], -1).astype(np.float32)
+    poses = np.concatenate([rng.uniform(-1.4, 1.4, (200, 2)), rng.uniform(-np.pi, np.pi, (200, 1))], -1).astype(
+        np.float32
+    )
     la, ca, da, ga = (np.asarray(x) for x in _sensor_fn(a)(jnp.asarray(poses)))
     lb, cb, db, gb = (np.asarray(x) for x in _sensor_fn(b)(jnp.asarray(poses)))
     np.testing.assert_allclose(lb, la, atol=TOL, rtol=0)
@@ -179,11 +201,16 @@ def test_step_batch_same_states():
             s = step(s, act)
             seen.append(s)
         states[env.config.raycast] = seen
-    assert any(bool(s.info["crashed"].any()) for s in states["mjx"]) and any(bool(s.truncated.any()) for s in states["mjx"])
+    assert any(bool(s.info["crashed"].any()) for s in states["mjx"]) and any(
+        bool(s.truncated.any()) for s in states["mjx"]
+    )
     for sa, sb in zip(states["mjx"], states["boxes"]):
         np.testing.assert_allclose(np.asarray(sb.obs["lidar"]), np.asarray(sa.obs["lidar"]), atol=TOL, rtol=0)
         np.testing.assert_allclose(np.asarray(sb.next_obs["lidar"]), np.asarray(sa.next_obs["lidar"]), atol=TOL, rtol=0)
-        for x, y in zip(jax.tree_util.tree_leaves(sa.replace(obs={}, next_obs={})), jax.tree_util.tree_leaves(sb.replace(obs={}, next_obs={}))):
+        for x, y in zip(
+            jax.tree_util.tree_leaves(sa.replace(obs={}, next_obs={})),
+            jax.tree_util.tree_leaves(sb.replace(obs={}, next_obs={})),
+        ):
             np.testing.assert_array_equal(np.asarray(y), np.asarray(x))
         for k in ("camera",):
             np.testing.assert_array_equal(np.asarray(sb.obs[k]), np.asarray(sa.obs[k]))
@@ -199,7 +226,8 @@ def test_raycast_option():
 def test_boxes_refuses_geoms_it_cannot_cast(tmp_path):
     path = tmp_path / "capsule.xml"
     xml = _CUSTOM.format(waffle=os.path.join(envs.ASSETS, "waffle.xml")).replace(
-        'name="post" type="cylinder"', 'name="post" type="capsule"')
+        'name="post" type="cylinder"', 'name="post" type="capsule"'
+    )
     path.write_text(xml)
     with pytest.raises(ValueError, match="geom 'post' is a capsule.*use raycast='mjx'"):
         envs.make(str(path), raycast="boxes")

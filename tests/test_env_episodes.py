@@ -38,7 +38,7 @@ def test_shaped_reward_values():
         rewards.shaped_reward("foo", 1.0, 0.0, no, no, **kw)
 
 
-FIRST_STEP = 0.05 * sum(V_MAX * (1 - 0.5 ** k) for k in range(1, 5))  # forward, from rest
+FIRST_STEP = 0.05 * sum(V_MAX * (1 - 0.5**k) for k in range(1, 5))  # forward, from rest
 
 
 def test_distance_reward_through_step():
@@ -99,14 +99,24 @@ def test_no_nan_long_random_run():
         def body(s, k):
             a = jax.random.randint(k, (n_envs,), 0, env.num_actions)
             n = step(s, a)
-            out = dict(pose=n.info["pose"], next_pose=n.info["next_pose"], qpos=n.qpos, reward=n.reward,
-                       done=n.terminated | n.truncated, crashed=n.info["crashed"], truncated=n.truncated,
-                       ret=n.info["episode_return"], length=n.info["episode_length"], count=n.step_count,
-                       lidar_min=jnp.minimum(n.obs["lidar"].min(-1), n.next_obs["lidar"].min(-1)),
-                       lidar_max=jnp.maximum(n.obs["lidar"].max(-1), n.next_obs["lidar"].max(-1)),
-                       lidar_finite=jnp.all(jnp.isfinite(n.obs["lidar"]), -1) & jnp.all(jnp.isfinite(n.next_obs["lidar"]), -1),
-                       distance=n.info["distance"], heading=n.info["heading_error"],
-                       start_crash=jax.vmap(lambda p: sensors.footprint_crash(env.spec, p, env.config.crash_margin))(n.qpos))
+            out = dict(
+                pose=n.info["pose"],
+                next_pose=n.info["next_pose"],
+                qpos=n.qpos,
+                reward=n.reward,
+                done=n.terminated | n.truncated,
+                crashed=n.info["crashed"],
+                truncated=n.truncated,
+                ret=n.info["episode_return"],
+                length=n.info["episode_length"],
+                count=n.step_count,
+                lidar_min=jnp.minimum(n.obs["lidar"].min(-1), n.next_obs["lidar"].min(-1)),
+                lidar_max=jnp.maximum(n.obs["lidar"].max(-1), n.next_obs["lidar"].max(-1)),
+                lidar_finite=jnp.all(jnp.isfinite(n.obs["lidar"]), -1) & jnp.all(jnp.isfinite(n.next_obs["lidar"]), -1),
+                distance=n.info["distance"],
+                heading=n.info["heading_error"],
+                start_crash=jax.vmap(lambda p: sensors.footprint_crash(env.spec, p, env.config.crash_margin))(n.qpos),
+            )
             return n, out
 
         return jax.lax.scan(body, s0, jax.random.split(k1, n_steps))

@@ -23,20 +23,26 @@ TINY_ENV = dict(n_beams=40, max_steps=60)
 
 # --- quantile tolerances and mask fractions -------------------------------------------------------
 
+
 def _pairs_batch():
     """Dyadic rewards, so every gap is exact. Unordered |r_j - r_i|: (0,1) .25, (0,2) .75, (0,3) .75,
     (1,2) .5, (1,3) .5, (2,3) 0; dr = (0, .5, .125, 1); rows 0-2 valid: |dr_j - dr_i| (0,1) .5, (0,2) .125,
     (1,2) .375. Pools: 12 ordered causality pairs, 6 ordered dynamics pairs."""
     r = jnp.array([0.0, 0.25, 0.75, 0.75])
     dr = jnp.array([0.0, 0.5, 0.125, 1.0])
-    return dict(reward=r, reward_next=r + dr, action=jnp.array([0, 0, 1, 1]), valid=jnp.array([True, True, True, False]))
+    return dict(
+        reward=r, reward_next=r + dr, action=jnp.array([0, 0, 1, 1]), valid=jnp.array([True, True, True, False])
+    )
 
 
-@pytest.mark.parametrize("dyn_frac, caus_frac, dyn_expected, caus_expected", [
-    (1 / 3, 1 / 3, 2 / 6, 4 / 12),  # k = 2 of 6 (gap .125), k = 4 of 12 (gap .75): no ties at either
-    (0.5, 0.5, 4 / 6, 8 / 12),  # k = 3 (.375), k = 6 (.5): the tied pairs come in too
-    (1.0, 1.0, 6 / 6, 10 / 12),  # everything, except that equal rewards never count as different
-])
+@pytest.mark.parametrize(
+    "dyn_frac, caus_frac, dyn_expected, caus_expected",
+    [
+        (1 / 3, 1 / 3, 2 / 6, 4 / 12),  # k = 2 of 6 (gap .125), k = 4 of 12 (gap .75): no ties at either
+        (0.5, 0.5, 4 / 6, 8 / 12),  # k = 3 (.375), k = 6 (.5): the tied pairs come in too
+        (1.0, 1.0, 6 / 6, 10 / 12),  # everything, except that equal rewards never count as different
+    ],
+)
 def test_quantile_thresholds_put_the_fraction_of_pairs_in_each_mask(dyn_frac, caus_frac, dyn_expected, caus_expected):
     b = _pairs_batch()
     tols = priors.pair_thresholds(b["reward"], b["reward_next"], b["valid"], dyn_frac, caus_frac)
@@ -76,6 +82,7 @@ def test_zero_fractions_keep_the_absolute_tolerances():
 
 
 # --- Procrustes -----------------------------------------------------------------------------------
+
 
 def _orthogonal(key, n, reflect):
     q, _ = np.linalg.qr(np.asarray(jax.random.normal(key, (n, n))))
@@ -124,6 +131,7 @@ def test_folding_the_fit_into_the_last_layer_reproduces_the_aligned_states():
 
 # --- probe set and ridge probe --------------------------------------------------------------------
 
+
 def test_probe_dataset_is_a_constant_of_the_arena():
     env1 = envs.make("env1", **TINY_ENV)
     a = probe.probe_dataset(env1, 64)
@@ -152,8 +160,9 @@ def test_ridge_probe_equals_sklearn():
     x = rng.normal(size=(200, 5)).astype(np.float32) * np.array([1, 2, 3, 0.5, 4], np.float32) + 1.5
     y = np.stack([x @ rng.normal(size=5), np.sin(x[:, 0]), rng.normal(size=200)], -1).astype(np.float32)
     split, lam = 120, 0.7
-    expected = r2_score(y[split:], Ridge(alpha=lam).fit(x[:split], y[:split]).predict(x[split:]),
-                        multioutput="raw_values")
+    expected = r2_score(
+        y[split:], Ridge(alpha=lam).fit(x[:split], y[:split]).predict(x[split:]), multioutput="raw_values"
+    )
     got = np.asarray(probe.ridge_probe_r2(x, y, lam, split))
     np.testing.assert_allclose(got, expected, atol=1e-4)
     assert got[0] > 0.99 and got[2] < 0.1
@@ -161,10 +170,13 @@ def test_ridge_probe_equals_sklearn():
 
 # --- networks: fusion options, small init, policy files -------------------------------------------
 
+
 def _inputs(B=6):
     k1, k2 = jax.random.split(jax.random.PRNGKey(0))
-    return (jax.random.randint(k1, (B, 12, 16, 3), 0, 256).astype(jnp.uint8),
-            jax.random.uniform(k2, (B, 20), minval=0.2, maxval=3.5))
+    return (
+        jax.random.randint(k1, (B, 12, 16, 3), 0, 256).astype(jnp.uint8),
+        jax.random.uniform(k2, (B, 20), minval=0.2, maxval=3.5),
+    )
 
 
 def test_fusion_options_keep_the_parameter_tree():
@@ -195,8 +207,17 @@ def _prior_grads(net, params, camera, lidar):
     def loss(p):
         s = net.apply(p, camera, lidar)
         s_next = net.apply(p, camera[::-1], lidar[::-1])
-        losses = priors.prior_losses(s, s_next, r, r[::-1], jnp.zeros(camera.shape[0], jnp.int32),
-                                     jnp.ones(camera.shape[0], bool), "reward", 0.3, 0.1)
+        losses = priors.prior_losses(
+            s,
+            s_next,
+            r,
+            r[::-1],
+            jnp.zeros(camera.shape[0], jnp.int32),
+            jnp.ones(camera.shape[0], bool),
+            "reward",
+            0.3,
+            0.1,
+        )
         return priors.total_loss(losses, {**priors.DEFAULT_WEIGHTS, "w_reg": 0.0}, p)[0]
 
     return jax.tree_util.tree_leaves(jax.grad(loss)(params))
@@ -210,8 +231,15 @@ def test_an_exact_zero_last_layer_never_learns_and_the_small_init_does():
     ratio = np.std(params["params"]["fuse"]["kernel"]) / np.std(usual["params"]["fuse"]["kernel"])
     assert ratio == pytest.approx(1e-2, rel=1e-3)
     assert any(np.any(g != 0) for g in _prior_grads(net, params, camera, lidar))
-    zero = {"params": {**params["params"], "fuse": {"kernel": jnp.zeros_like(params["params"]["fuse"]["kernel"]),
-                                                    "bias": params["params"]["fuse"]["bias"]}}}
+    zero = {
+        "params": {
+            **params["params"],
+            "fuse": {
+                "kernel": jnp.zeros_like(params["params"]["fuse"]["kernel"]),
+                "bias": params["params"]["fuse"]["bias"],
+            },
+        }
+    }
     assert all(np.all(g == 0) for g in _prior_grads(net, zero, camera, lidar))  # a stationary point of every prior
 
 
@@ -222,20 +250,41 @@ def test_policy_files_keep_the_fusion_and_lidar_width():
     from rsprior_jax.networks import QNet
 
     q_params = QNet(3, (8,)).init(jax.random.PRNGKey(3), jnp.zeros((1, 3)))
-    cfg = dict(representation="priors", modality="camera+lidar", state_dim=3, hidden=16, q_hidden=[8], num_actions=3,
-               num_targets=1, camera_shape=[12, 16, 3], n_beams=20, lidar_min_range=0.12, lidar_max_range=3.5,
-               action_table=[[0.26, 0.0], [0.06, -1.2], [0.06, 1.2]],
-               train_config={"fusion": "layernorm", "lidar_hidden": 24})
+    cfg = dict(
+        representation="priors",
+        modality="camera+lidar",
+        state_dim=3,
+        hidden=16,
+        q_hidden=[8],
+        num_actions=3,
+        num_targets=1,
+        camera_shape=[12, 16, 3],
+        n_beams=20,
+        lidar_min_range=0.12,
+        lidar_max_range=3.5,
+        action_table=[[0.26, 0.0], [0.06, -1.2], [0.06, 1.2]],
+        train_config={"fusion": "layernorm", "lidar_hidden": 24},
+    )
     pi = policy.Policy(cfg, s_params, q_params)
-    np.testing.assert_allclose(pi.state(np.asarray(camera[0]), np.asarray(lidar[0])),
-                               np.asarray(net.apply(s_params, camera, lidar))[0], atol=1e-5)
+    np.testing.assert_allclose(
+        pi.state(np.asarray(camera[0]), np.asarray(lidar[0])),
+        np.asarray(net.apply(s_params, camera, lidar))[0],
+        atol=1e-5,
+    )
 
 
 # --- hyperparameters and presets ------------------------------------------------------------------
 
+
 def test_new_hyperparameters_are_checked():
-    for bad in (dict(max_state_updates=1.5), dict(max_state_updates=-1), dict(align_states=0.5),
-                dict(dynamics_pair_frac=1.5), dict(causality_pair_frac=-0.1), dict(w_branch=float("nan"))):
+    for bad in (
+        dict(max_state_updates=1.5),
+        dict(max_state_updates=-1),
+        dict(align_states=0.5),
+        dict(dynamics_pair_frac=1.5),
+        dict(causality_pair_frac=-0.1),
+        dict(w_branch=float("nan")),
+    ):
         with pytest.raises(ValueError, match=next(iter(bad))):
             C.hypers(**bad)
     h = C.preset_hypers("paper", w_branch=2.0)
@@ -248,6 +297,7 @@ def test_new_hyperparameters_are_checked():
 
 
 # --- the training program -------------------------------------------------------------------------
+
 
 def _hypers(runs):
     """[{name: value}] per run -> {name: [R] float32}."""
@@ -281,8 +331,9 @@ def option_runs():
     runs = trainer.init(jax.random.split(jax.random.PRNGKey(11), 3), _hypers([dict(max_state_updates=1), options, {}]))
     data = probe.probe_dataset(trainer.env, cfg.probe_size)
     one = lambda tree, r: jax.tree_util.tree_map(lambda x: np.asarray(x[r]), tree)
-    states = lambda p: np.asarray(trainer.policy_features(p, {"camera": data["camera"], "lidar": data["lidar"]},
-                                                          data["pose"], data["target"]))
+    states = lambda p: np.asarray(
+        trainer.policy_features(p, {"camera": data["camera"], "lidar": data["lidar"]}, data["pose"], data["target"])
+    )
     aligned_fits, history = [], []
     for _ in range(8):
         before, n_before = one(runs.s_params, 1), int(runs.state_updates[1])

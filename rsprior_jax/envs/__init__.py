@@ -37,7 +37,9 @@ def arena_path(name_or_path: str) -> str:
         return os.path.join(ASSETS, _REGISTRY[name_or_path])
     if str(name_or_path).endswith(".xml"):
         return str(name_or_path)
-    raise ValueError(f"unknown env {name_or_path!r}; use one of {', '.join(names())} or the path of an arena MJCF (.xml).")
+    raise ValueError(
+        f"unknown env {name_or_path!r}; use one of {', '.join(names())} or the path of an arena MJCF (.xml)."
+    )
 
 
 def env_config(**overrides) -> EnvConfig:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -63,6 +62,7 @@ class EnvConfig:
     def validate(self):
         def bad(field, value, allowed):
             raise ValueError(f"env option {field}={value!r} is invalid; {allowed}.")
+
         for f in ("n_beams", "camera_width", "camera_height", "max_steps", "substeps"):
             v = getattr(self, f)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
@@ -75,7 +75,14 @@ class EnvConfig:
             bad("physics", self.physics, f"use one of {BACKENDS}")
         if self.raycast not in sensors.RAYCASTS:
             bad("raycast", self.raycast, f"use one of {sensors.RAYCASTS}")
-        for f in ("lidar_noise_std", "crash_margin", "reach_distance", "eta_distance", "eta_orientation", "start_yaw_range"):
+        for f in (
+            "lidar_noise_std",
+            "crash_margin",
+            "reach_distance",
+            "eta_distance",
+            "eta_orientation",
+            "start_yaw_range",
+        ):
             if not float(getattr(self, f)) >= 0:
                 bad(f, getattr(self, f), "it must be >= 0")
         if len(self.action_table) != robot.NUM_ACTIONS:
@@ -111,7 +118,9 @@ class NavEnv:
         self.physics = PlanarBase(spec, config.substeps, config.physics)
         self.scene = sensors.RayScene(spec, config.raycast)
         self._beams = jnp.asarray(sensors.lidar_directions(config.n_beams))
-        self._pixels = jnp.asarray(sensors.camera_directions(config.camera_width, config.camera_height, config.camera_fov))
+        self._pixels = jnp.asarray(
+            sensors.camera_directions(config.camera_width, config.camera_height, config.camera_fov)
+        )
         self._targets = jnp.asarray(spec.targets)
 
     @property
@@ -128,13 +137,17 @@ class NavEnv:
 
     def observation_spec(self) -> dict:
         c = self.config
-        return {"camera": jax.ShapeDtypeStruct((c.camera_height, c.camera_width, 3), jnp.uint8),
-                "lidar": jax.ShapeDtypeStruct((c.n_beams,), jnp.float32)}
+        return {
+            "camera": jax.ShapeDtypeStruct((c.camera_height, c.camera_width, 3), jnp.uint8),
+            "lidar": jax.ShapeDtypeStruct((c.n_beams,), jnp.float32),
+        }
 
     def observe(self, pose, lights_off, key):
         c = self.config
-        return {"camera": sensors.camera_image(self.scene, pose, self._pixels, c.camera_width, c.camera_height, lights_off),
-                "lidar": sensors.lidar_ranges(self.scene, pose, self._beams, key, c.lidar_noise_std)}
+        return {
+            "camera": sensors.camera_image(self.scene, pose, self._pixels, c.camera_width, c.camera_height, lights_off),
+            "lidar": sensors.lidar_ranges(self.scene, pose, self._beams, key, c.lidar_noise_std),
+        }
 
     def _geometry(self, pose, target):
         delta = target - pose[:2]
@@ -153,13 +166,32 @@ class NavEnv:
         lights_off = jnp.asarray(lights_off, bool)
         distance, heading_error = self._geometry(qpos, target)
         false = jnp.zeros((), bool)
-        info = {"pose": qpos, "next_pose": qpos, "target": target, "distance": distance,
-                "heading_error": heading_error, "crashed": false, "reached": false,
-                "episode_return": jnp.zeros((), jnp.float32), "episode_length": jnp.zeros((), jnp.int32)}
+        info = {
+            "pose": qpos,
+            "next_pose": qpos,
+            "target": target,
+            "distance": distance,
+            "heading_error": heading_error,
+            "crashed": false,
+            "reached": false,
+            "episode_return": jnp.zeros((), jnp.float32),
+            "episode_length": jnp.zeros((), jnp.int32),
+        }
         blank = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), self.observation_spec())
-        state = EnvState(qpos=qpos, qvel=jnp.zeros(3, jnp.float32), target=target, obs=blank, next_obs=blank,
-                         reward=jnp.zeros((), jnp.float32), terminated=false, truncated=false,
-                         step_count=jnp.zeros((), jnp.int32), lights_off=lights_off, key=k_next, info=info)
+        state = EnvState(
+            qpos=qpos,
+            qvel=jnp.zeros(3, jnp.float32),
+            target=target,
+            obs=blank,
+            next_obs=blank,
+            reward=jnp.zeros((), jnp.float32),
+            terminated=false,
+            truncated=false,
+            step_count=jnp.zeros((), jnp.int32),
+            lights_off=lights_off,
+            key=k_next,
+            info=info,
+        )
         return state, k_obs
 
     def reset(self, key, lights_off=False) -> EnvState:
@@ -181,8 +213,17 @@ class NavEnv:
         distance, heading_error = self._geometry(qpos, state.target)
         crashed = sensors.footprint_crash(self.spec, qpos, c.crash_margin)
         reached = (distance <= c.reach_distance) & ~crashed
-        reward = shaped_reward(c.reward, distance, heading_error, reached, crashed, c.r_reached, c.r_crashed,
-                               c.eta_distance, c.eta_orientation)
+        reward = shaped_reward(
+            c.reward,
+            distance,
+            heading_error,
+            reached,
+            crashed,
+            c.r_reached,
+            c.r_crashed,
+            c.eta_distance,
+            c.eta_orientation,
+        )
         terminated = crashed | reached
         step_count = state.step_count + 1
         truncated = (step_count >= c.max_steps) & ~terminated
@@ -192,16 +233,42 @@ class NavEnv:
         ep_return = jnp.where(state.step_count == 0, 0.0, state.info["episode_return"]) + reward
 
         stepped = state.replace(
-            qpos=qpos, qvel=qvel, obs=next_obs, next_obs=next_obs, reward=reward, terminated=terminated,
-            truncated=truncated, step_count=step_count, key=key,
-            info={"pose": qpos, "next_pose": qpos, "target": state.target, "distance": distance,
-                  "heading_error": heading_error, "crashed": crashed, "reached": reached,
-                  "episode_return": ep_return, "episode_length": step_count})
+            qpos=qpos,
+            qvel=qvel,
+            obs=next_obs,
+            next_obs=next_obs,
+            reward=reward,
+            terminated=terminated,
+            truncated=truncated,
+            step_count=step_count,
+            key=key,
+            info={
+                "pose": qpos,
+                "next_pose": qpos,
+                "target": state.target,
+                "distance": distance,
+                "heading_error": heading_error,
+                "crashed": crashed,
+                "reached": reached,
+                "episode_return": ep_return,
+                "episode_length": step_count,
+            },
+        )
         fresh, k_reset_obs = self._start(k_reset, state.lights_off)
         restarted = stepped.replace(
-            qpos=fresh.qpos, qvel=fresh.qvel, target=fresh.target, step_count=fresh.step_count, key=key,
-            info={**stepped.info, "pose": fresh.info["pose"], "target": fresh.target,
-                  "distance": fresh.info["distance"], "heading_error": fresh.info["heading_error"]})
+            qpos=fresh.qpos,
+            qvel=fresh.qvel,
+            target=fresh.target,
+            step_count=fresh.step_count,
+            key=key,
+            info={
+                **stepped.info,
+                "pose": fresh.info["pose"],
+                "target": fresh.target,
+                "distance": fresh.info["distance"],
+                "heading_error": fresh.info["heading_error"],
+            },
+        )
         return stepped, restarted, k_reset_obs, terminated | truncated
 
     @staticmethod

@@ -59,7 +59,9 @@ def _fail(path, msg):
 
 def _compile(path: str) -> mujoco.MjModel:
     if not os.path.isfile(path):
-        raise ValueError(f"arena MJCF {path!r} does not exist; give a registered env name or the path of an arena MJCF file.")
+        raise ValueError(
+            f"arena MJCF {path!r} does not exist; give a registered env name or the path of an arena MJCF file."
+        )
     try:
         return mujoco.MjModel.from_xml_path(path)
     except Exception as e:  # mujoco raises a bare ValueError with its parser message
@@ -77,7 +79,7 @@ def load_arena(path: str) -> ArenaSpec:
     model = _compile(path)
     body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_BODY)
     if body < 0:
-        _fail(path, f"no body named {ROBOT_BODY!r}; include the robot with <include file=\"waffle.xml\"/>.")
+        _fail(path, f'no body named {ROBOT_BODY!r}; include the robot with <include file="waffle.xml"/>.')
     adr = []
     for j in ROBOT_JOINTS:
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)
@@ -99,8 +101,9 @@ def load_arena(path: str) -> ArenaSpec:
         _fail(path, "site 'start' must be of type box (its x-y half sizes give the region).")
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SITE, i) or "" for i in range(model.nsite)]
     target_ids = [i for i, n in enumerate(names) if n == "target"]
-    target_ids += sorted((i for i, n in enumerate(names) if re.fullmatch(r"target\d+", n)),
-                         key=lambda i: int(names[i][6:]))
+    target_ids += sorted(
+        (i for i, n in enumerate(names) if re.fullmatch(r"target\d+", n)), key=lambda i: int(names[i][6:])
+    )
     if not target_ids:
         _fail(path, "no site named 'target' (or 'target0', 'target1', ...).")
 
@@ -112,16 +115,20 @@ def load_arena(path: str) -> ArenaSpec:
 
     lidar, camera, foot = (robot_site(n) for n in ("lidar", "camera", "footprint"))
 
-    obstacles = [g for g in range(model.ngeom)
-                 if model.geom_group[g] == OBSTACLE_GROUP and model.geom_bodyid[g] != body]
+    obstacles = [
+        g for g in range(model.ngeom) if model.geom_group[g] == OBSTACLE_GROUP and model.geom_bodyid[g] != body
+    ]
     if not obstacles:
         _fail(path, "has no obstacle geoms (group 0); walls are needed for LiDAR and crashes.")
     centers, halves, yaws = [], [], []
     for g in obstacles:
         gname = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
         if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX:
-            _fail(path, f"obstacle geom {gname!r} is a {mujoco.mjtGeom(model.geom_type[g]).name[7:].lower()}; "
-                        "only boxes are allowed (MJX rays miss cylinders and crash checks use boxes).")
+            _fail(
+                path,
+                f"obstacle geom {gname!r} is a {mujoco.mjtGeom(model.geom_type[g]).name[7:].lower()}; "
+                "only boxes are allowed (MJX rays miss cylinders and crash checks use boxes).",
+            )
         xmat = data.geom_xmat[g].reshape(3, 3)
         if abs(xmat[2, 2]) < 1 - 1e-6:
             _fail(path, f"obstacle geom {gname!r} is tilted; obstacles may only be rotated about z.")
@@ -129,18 +136,30 @@ def load_arena(path: str) -> ArenaSpec:
         halves.append(model.geom_size[g][:2])
         yaws.append(np.arctan2(xmat[1, 0], xmat[0, 0]))
 
-    rgb = np.where(model.geom_matid[:, None] >= 0,
-                   model.mat_rgba[np.maximum(model.geom_matid, 0), :3], model.geom_rgba[:, :3])
+    rgb = np.where(
+        model.geom_matid[:, None] >= 0, model.mat_rgba[np.maximum(model.geom_matid, 0), :3], model.geom_rgba[:, :3]
+    )
     light = data.light_xpos[0] if model.nlight else np.array([0.0, 0.0, 3.0])
     mask_obst = tuple(int(i == OBSTACLE_GROUP) for i in range(mujoco.mjNGROUP))
     mask_vis = tuple(int(i in (OBSTACLE_GROUP, FLOOR_GROUP)) for i in range(mujoco.mjNGROUP))
     f32 = lambda x: np.asarray(x, np.float32)
     return ArenaSpec(
-        path=path, model=model, robot_body=body, qpos_adr=np.asarray(adr),
-        start_center=f32(model.site_pos[start][:2]), start_half=f32(model.site_size[start][:2]),
+        path=path,
+        model=model,
+        robot_body=body,
+        qpos_adr=np.asarray(adr),
+        start_center=f32(model.site_pos[start][:2]),
+        start_half=f32(model.site_size[start][:2]),
         targets=f32([model.site_pos[i][:2] for i in target_ids]),
-        lidar_offset=f32(model.site_pos[lidar]), camera_offset=f32(model.site_pos[camera]),
-        footprint_offset=f32(model.site_pos[foot][:2]), footprint_half=f32(model.site_size[foot][:2]),
-        obstacle_center=f32(centers), obstacle_half=f32(halves), obstacle_yaw=f32(yaws),
-        geom_rgb=f32(rgb), light_pos=f32(light),
-        obstacle_groups=mask_obst, visible_groups=mask_vis)
+        lidar_offset=f32(model.site_pos[lidar]),
+        camera_offset=f32(model.site_pos[camera]),
+        footprint_offset=f32(model.site_pos[foot][:2]),
+        footprint_half=f32(model.site_size[foot][:2]),
+        obstacle_center=f32(centers),
+        obstacle_half=f32(halves),
+        obstacle_yaw=f32(yaws),
+        geom_rgb=f32(rgb),
+        light_pos=f32(light),
+        obstacle_groups=mask_obst,
+        visible_groups=mask_vis,
+    )

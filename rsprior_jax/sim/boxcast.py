@@ -28,11 +28,17 @@ import mujoco
 import numpy as np
 
 MINVAL = mujoco.mjMINVAL
-PLANE, SPHERE, BOX = (int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_SPHERE),
-                      int(mujoco.mjtGeom.mjGEOM_BOX))
+PLANE, SPHERE, BOX = (
+    int(mujoco.mjtGeom.mjGEOM_PLANE),
+    int(mujoco.mjtGeom.mjGEOM_SPHERE),
+    int(mujoco.mjtGeom.mjGEOM_BOX),
+)
 # Types mjx.ray tests that these casters do not; mjx.ray skips every other type (e.g. cylinders).
-_UNSUPPORTED = {int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule", int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid",
-                int(mujoco.mjtGeom.mjGEOM_MESH): "mesh"}
+_UNSUPPORTED = {
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule",
+    int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid",
+    int(mujoco.mjtGeom.mjGEOM_MESH): "mesh",
+}
 _TYPE_ORDER = (PLANE, SPHERE, BOX)  # mjx.ray's order of geom types (capsule, ellipsoid before box; mesh after)
 
 
@@ -66,8 +72,10 @@ def ray_geoms(model: mujoco.MjModel, groups, body_exclude: int) -> np.ndarray:
     for g in np.nonzero(keep)[0]:
         if int(model.geom_type[g]) in _UNSUPPORTED:
             name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
-            raise ValueError(f"geom {name!r} is a {_UNSUPPORTED[int(model.geom_type[g])]}; raycast='boxes' casts "
-                             "against planes, spheres and boxes only; use raycast='mjx'.")
+            raise ValueError(
+                f"geom {name!r} is a {_UNSUPPORTED[int(model.geom_type[g])]}; raycast='boxes' casts "
+                "against planes, spheres and boxes only; use raycast='mjx'."
+            )
     return np.concatenate([np.nonzero(keep & (model.geom_type == t))[0] for t in _TYPE_ORDER]).astype(np.int32)
 
 
@@ -154,7 +162,9 @@ class PlanarBoxCaster:
             if model.geom_type[g] != BOX:
                 raise ValueError(f"geom {name!r} is not a box; the planar LiDAR cast needs boxes; use raycast='mjx'.")
             if abs(data.geom_xmat[g][8]) < 1 - 1e-6:
-                raise ValueError(f"geom {name!r} is tilted; the planar LiDAR cast needs upright boxes; use raycast='mjx'.")
+                raise ValueError(
+                    f"geom {name!r} is tilted; the planar LiDAR cast needs upright boxes; use raycast='mjx'."
+                )
         pos = np.asarray(data.geom_xpos[ids], np.float32)
         size = np.asarray(model.geom_size[ids], np.float32)
         # A horizontal ray meets a box's side faces only at the box's height: mjx.ray's test

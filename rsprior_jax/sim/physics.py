@@ -49,13 +49,18 @@ class PlanarBase:
             self.template = data.replace(time=jnp.zeros((), jnp.float32))
         else:
             if model.opt.integrator != mujoco.mjtIntegrator.mjINT_IMPLICITFAST:
-                raise ValueError(f"arena {spec.path!r}: the kinematic backend mirrors the implicitfast integrator; set <option integrator=\"implicitfast\"/>.")
+                raise ValueError(
+                    f"arena {spec.path!r}: the kinematic backend mirrors the implicitfast integrator; "
+                    'set <option integrator="implicitfast"/>.'
+                )
             data = mujoco.MjData(model)
             mujoco.mj_forward(model, data)
             mass = np.zeros((model.nv, model.nv))
             mujoco.mj_fullM(model, data, mass)
             if not np.allclose(mass, np.diag(np.diag(mass))):
-                raise ValueError(f"arena {spec.path!r}: the robot's mass matrix is not diagonal; use the bundled waffle.xml.")
+                raise ValueError(
+                    f"arena {spec.path!r}: the robot's mass matrix is not diagonal; use the bundled waffle.xml."
+                )
             kv = np.zeros(3)
             kv[model.actuator_trnid[:, 0]] = model.actuator_gainprm[:, 0]
             diag = np.diag(mass) + model.dof_armature
@@ -71,15 +76,18 @@ class PlanarBase:
     def step(self, qpos, qvel, v, w):
         """One control period under body command (v [m/s], w [rad/s]); returns (qpos, qvel)."""
         if self.backend == "mjx":
+
             def substep(carry, _):
                 q, dq = carry
                 d = self.template.replace(qpos=q, qvel=dq, ctrl=self._ctrl(q, v, w))
                 d = mjx.step(self.mjx_model, d)
                 return (d.qpos, d.qvel), None
         else:
+
             def substep(carry, _):
                 q, dq = carry
                 dq = dq + self.gain * (self._ctrl(q, v, w) - dq)
                 return (q + self.timestep * dq, dq), None
+
         (qpos, qvel), _ = jax.lax.scan(substep, (qpos, qvel), None, length=self.substeps)
         return qpos, qvel
