@@ -22,6 +22,7 @@ from rsprior_jax.priors import DEFAULT_WEIGHTS, KINDS
 
 REPRESENTATIONS = ("priors", "true_pose", "end_to_end", "autoencoder")
 STATE_UPDATED = ("priors", "autoencoder")  # representations whose State-Net has its own, scheduled updates
+STATE_UPDATE_MODES = ("map", "vmap", "coalesce")  # how the due runs' State-Net updates run (TrainConfig.state_update_mode)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,7 +73,9 @@ class TrainConfig:
     conv_impl: str = "lax"
     """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv) or 'patches' (patches @ kernel: the same parameters and result; a batched matmul under vmap over runs). Acting and the cached-state refresh use nn.Conv."""
     state_update_mode: str = "map"
-    """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due ones). 'map' is faster on both the CPU and the H100 (BENCHMARKS.md)."""
+    """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due ones); 'coalesce': a due run waits, untouched (no env step, no DDQN update), until the other runs soon due are due too or it has waited ``coalesce_wait_steps``, then all waiting runs update in one vmapped program (the release rule is in ``rsprior_jax.train``). 'coalesce' changes when a run's update happens, not what it computes: a run's results are those of 'vmap' bit for bit ('vmap' and 'map' differ by the float reassociation of a vmapped update). 'map' is faster than 'vmap' on both the CPU and the H100 (BENCHMARKS.md)."""
+    coalesce_wait_steps: int = 50
+    """'coalesce' mode: the most lockstep steps a due run waits for the others before the waiting runs update (0: no waiting, every due run updates at once, vmapped). A waiting run's steps are not env steps: its budget takes up to this many lockstep steps more per State-Net update (``train.chunk_limit``)."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
     fusion: str = "concat"
@@ -101,8 +104,11 @@ class TrainConfig:
             bad("buffer_capacity", "it must be at least 2")
         if self.conv_impl not in CONV_IMPLS:
             bad("conv_impl", f"use one of {CONV_IMPLS}")
-        if self.state_update_mode not in ("vmap", "map"):
-            bad("state_update_mode", "use 'vmap' or 'map'")
+        if self.state_update_mode not in STATE_UPDATE_MODES:
+            bad("state_update_mode", f"use one of {STATE_UPDATE_MODES}")
+        if not isinstance(self.coalesce_wait_steps, int) or isinstance(self.coalesce_wait_steps, bool) \
+                or self.coalesce_wait_steps < 0:
+            bad("coalesce_wait_steps", "it must be a non-negative integer")
         if self.representation not in REPRESENTATIONS:
             bad("representation", f"use one of {REPRESENTATIONS}")
         if self.prior_kind not in KINDS:

@@ -24,6 +24,24 @@ default) runs a per-run ``lax.cond`` inside a ``lax.map`` over runs, so only the
 pay, one after another; ``"vmap"`` computes the update for every run at once and keeps it
 for the due ones (one wide program; measured 7x slower on an H100, since runs fall due at
 different steps and the vmapped per-run convolutions are slow).
+
+``"coalesce"`` makes the due runs' updates coincide without changing what any run computes,
+only when (in lockstep time). A run that falls due (at the end of one of its steps) waits: on
+the following lockstep steps its step is computed with the others' and dropped (its envs,
+replay, key, networks, optimisers, counters and log stay exactly as they were; it takes no
+env step and no DDQN update, and its ``env_steps`` does not count them). After each step the
+release rule (``coalesce_release``) decides: the waiting runs are released when the oldest has
+waited ``coalesce_wait_steps`` steps, or when no other run that will fall due later in its
+budget is expected to before that deadline (its remaining episodes to the K-th at its own
+episode rate so far, ``steps_to_due``). Finished runs, runs past ``max_state_updates`` and runs
+far behind so never hold the others. On release all waiting runs update in one vmapped program
+(as "vmap" computes it, with the gradient steps' convolutions as ``conv_impl`` says: "patches"
+makes them a batched matmul) and step again from the next lockstep step. Runs that start
+together with similar episode lengths reach their K-th episodes within a few steps of each
+other, so most updates become one event. Each run's episode log is that of "vmap" bit for bit;
+"vmap" and "map" differ only by the float reassociation of the vmapped update
+(tests/test_coalesce.py). A run's budget takes up to ``coalesce_wait_steps`` more lockstep
+steps per State-Net update (``chunk_limit``).
 """
 
 from __future__ import annotations
@@ -84,11 +102,55 @@ class RunState:
     episode_log: dict  # LOG_FIELDS -> [episodes]
     prior_terms: dict  # PRIOR_TERMS -> last State-Net update's loss terms (autoencoder: all in "total")
     diagnostics: dict  # DIAGNOSTICS -> [] float32 of the last State-Net update (NaN before the first)
+    # [] int32 "coalesce" mode: lockstep steps this run has waited for its pending State-Net update (0 on the
+    # step it fell due); -1: none pending (always -1 in the other modes)
+    update_wait: jax.Array
+
+
+def state_update_count(config: TrainConfig) -> int:
+    """The most State-Net updates a run can have in its budget (the schedule, without ``max_state_updates``)."""
+    if config.representation not in STATE_UPDATED or config.episodes <= config.random_episodes:
+        return 0
+    return math.ceil((config.episodes - config.random_episodes) / config.state_update_every)
 
 
 def chunk_limit(config: TrainConfig, max_steps: int) -> int:
-    """Chunks that always suffice for the episode budget: episodes end by the step limit at the latest."""
-    return math.ceil(config.episodes / config.num_envs * max_steps / config.chunk_steps) + 1
+    """Chunks that always suffice for the episode budget: episodes end by the step limit at the latest.
+
+    In "coalesce" mode a run also waits up to ``coalesce_wait_steps`` lockstep steps (not env steps) for
+    each of its State-Net updates, so those steps are added for every update of the schedule.
+    """
+    steps = config.episodes / config.num_envs * max_steps
+    if config.state_update_mode == "coalesce":
+        steps += state_update_count(config) * config.coalesce_wait_steps
+    return math.ceil(steps / config.chunk_steps) + 1
+
+
+def steps_to_due(episodes, next_state_update, env_steps):
+    """[R] float32: env steps until each run completes its next K episodes, at the run's own episode rate so
+    far (inf before its first episode)."""
+    gap = (next_state_update - episodes).astype(jnp.float32)
+    rate = episodes.astype(jnp.float32) / jnp.maximum(env_steps, 1).astype(jnp.float32)
+    return jnp.where(episodes > 0, gap / jnp.maximum(rate, 1e-30), jnp.inf)
+
+
+def coalesce_release(due, held, update_wait, later, eta, wait_steps: int):
+    """The "coalesce" release rule over the runs [R] after a lockstep step -> (release [] bool, update_wait [R]).
+
+    due: the run has a pending State-Net update; held: it waited through this step (pending before it);
+    update_wait: the steps each had waited before this step (-1: none pending); later: it will fall due
+    later in its budget (not finished, the next update within the budget and ``max_state_updates``);
+    eta: steps until it does (``steps_to_due``). A due run's wait counts the steps it has waited (0 on the
+    step it fell due). The waiting runs are released, all at once, when the oldest has waited
+    ``wait_steps`` or when no run that will fall due later is expected to do so before that deadline
+    (eta <= wait_steps - oldest wait): so runs that fall due a few steps apart update together, a run far
+    behind (or finished) never holds the others, and no run waits more than ``wait_steps`` steps.
+    """
+    wait = jnp.where(due, jnp.where(held, update_wait + 1, 0), -1)
+    oldest = jnp.max(wait)  # -1: no run due
+    soon = later & (eta <= (wait_steps - oldest).astype(jnp.float32))
+    release = (oldest >= 0) & ((oldest >= wait_steps) | ~jnp.any(soon))
+    return release, jnp.where(release & due, -1, wait).astype(jnp.int32)
 
 
 def init_args(config: TrainConfig, hypers: dict, seed: int) -> tuple:
@@ -196,7 +258,8 @@ def make_train(config: TrainConfig) -> Trainer:
                         q_params=q_params, q_target=q_params, q_opt=q_opt, s_params=s_params, s_target=s_params,
                         s_opt=s_opt, key=k_run, hypers=hypers, env_steps=i0, q_updates=i0, episodes=i0,
                         state_updates=i0, next_state_update=jnp.int32(config.random_episodes),
-                        episode_log=log, prior_terms=prior_terms, diagnostics=diagnostics)
+                        episode_log=log, prior_terms=prior_terms, diagnostics=diagnostics,
+                        update_wait=jnp.int32(-1))
 
     def td_loss_fn(params, target_params, batch, h, use_cache=True):
         if rep == "end_to_end":
@@ -222,8 +285,9 @@ def make_train(config: TrainConfig) -> Trainer:
         loss, _ = ddqn.td_loss(q, batch["action"], target, h["huber_delta"])
         return loss
 
-    def q_update(run: RunState, key):
-        """One DDQN gradient step (skipped until the replay holds a batch, or after the budget)."""
+    def q_update(run: RunState, key, go=None):
+        """One DDQN gradient step (skipped until the replay holds a batch, after the budget, or where ``go`` is
+        False: a run waiting for its State-Net update)."""
         batch = buffer.sample(run.replay, key, config.batch_size)
         s_params = jax.lax.stop_gradient(run.s_params)
         batch = dict(batch, s_params=s_params)
@@ -235,6 +299,8 @@ def make_train(config: TrainConfig) -> Trainer:
         updates, opt = q_tx.update(grads, run.q_opt, params)
         new_params = optax.apply_updates(params, updates)
         active = (buffer.num_transitions(run.replay) >= config.batch_size) & (run.episodes < config.episodes)
+        if go is not None:
+            active = active & go
         keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, old)
         new_params, opt = keep(new_params, params), keep(opt, run.q_opt)
         n_updates = run.q_updates + active.astype(jnp.int32)
@@ -256,15 +322,33 @@ def make_train(config: TrainConfig) -> Trainer:
         eps = jnp.where(run.episodes >= config.random_episodes, run.hypers["eps"], 1.0)
         return ddqn.epsilon_greedy(k_act, q, eps), feats, key, k_q
 
-    def learn(run: RunState, new: EnvState, action, feats, key, k_q):
+    def insert_if(replay, transition, go):
+        """``buffer.insert`` where ``go``; else the replay as it was (its head slot rewritten with what it held:
+        a select of one time slot, not of the whole replay)."""
+        head = lambda store: jax.lax.dynamic_index_in_dim(store, replay.head, axis=1, keepdims=False)
+        kept = jax.tree_util.tree_map(lambda x, store: jnp.where(go, jnp.asarray(x).astype(store.dtype), head(store)),
+                                      transition, replay.data)
+        out = buffer.insert(replay, kept)
+        return out.replace(head=jnp.where(go, out.head, replay.head), count=jnp.where(go, out.count, replay.count))
+
+    def learn(run: RunState, new: EnvState, action, feats, key, k_q, go=None):
+        """The run's transition into its replay, its episode log, its DDQN updates. ``go`` ([] bool, "coalesce"
+        mode): False leaves the run exactly as it was (a run waiting for its State-Net update takes no step)."""
         es = run.env
         transition = dict(obs=es.obs, next_obs=new.next_obs, action=action, reward=new.reward, terminated=new.terminated,
                           truncated=new.truncated, pose=es.info["pose"], next_pose=new.info["next_pose"], target=es.target)
         if cached:
             transition.update(feat=feats, next_feat=features(run.s_params, new.next_obs, new.info["next_pose"], es.target))
-        replay = buffer.insert(run.replay, transition)
+        if go is None:
+            replay = buffer.insert(run.replay, transition)
+        else:
+            replay = insert_if(run.replay, transition, go)
+            new = jax.tree_util.tree_map(lambda a, b: jnp.where(go, a, b), new, es)
+            key = jnp.where(go, key, run.key)
 
         done = new.terminated | new.truncated
+        if go is not None:
+            done = done & go
         idx = run.episodes + jnp.cumsum(done) - 1
         record = done & (idx < config.episodes)
         slot = jnp.where(record, idx, config.episodes)  # out of range -> dropped
@@ -274,11 +358,11 @@ def make_train(config: TrainConfig) -> Trainer:
         log = {f: run.episode_log[f].at[slot].set(values[f].astype(run.episode_log[f].dtype), mode="drop")
                for f in LOG_FIELDS}
         episodes = jnp.minimum(run.episodes + jnp.sum(done), config.episodes)
-        run = run.replace(env=new, replay=replay, key=key, env_steps=run.env_steps + 1, episode_log=log,
-                          episodes=episodes)
+        steps = run.env_steps + (1 if go is None else go.astype(jnp.int32))  # a waiting run's env did not step
+        run = run.replace(env=new, replay=replay, key=key, env_steps=steps, episode_log=log, episodes=episodes)
         losses = []
         for k in jax.random.split(k_q, config.updates_per_step):
-            run, loss, active = q_update(run, k)
+            run, loss, active = q_update(run, k, go)
             losses.append(loss)
         rec = record.astype(jnp.float32)
         metrics = {"episodes_done": jnp.sum(rec), "return_sum": jnp.sum(rec * values["return"]),
@@ -419,10 +503,15 @@ def make_train(config: TrainConfig) -> Trainer:
                 "drift_scale": scale_ratio, "td_jump": td_after - td_before, **probe_r2(states)}
         return params, {k: diag[k].astype(jnp.float32) for k in DIAGNOSTICS}
 
-    def maybe_state_update(runs: RunState):
+    def due_runs(runs: RunState):
+        """[R] bool: the run has completed its next K episodes (and may still update)."""
         cap = runs.hypers["max_state_updates"]  # 0: unbounded
-        due = ((runs.episodes >= runs.next_state_update) & (runs.next_state_update < config.episodes)
-               & ((cap == 0) | (runs.state_updates.astype(jnp.float32) < cap)))
+        return ((runs.episodes >= runs.next_state_update) & (runs.next_state_update < config.episodes)
+                & ((cap == 0) | (runs.state_updates.astype(jnp.float32) < cap)))
+
+    def state_update_of(runs: RunState, due, vmapped: bool):
+        """The State-Net update of the `due` runs [R] bool: per due run in turn (``lax.map`` of a ``lax.cond``),
+        or computed for every run at once by one vmapped program and kept by the due ones."""
 
         def updated(s_params, s_opt, replay, key, hypers, q_params, q_target):
             k_use, k_next = jax.random.split(key)
@@ -440,24 +529,40 @@ def make_train(config: TrainConfig) -> Trainer:
             return jax.lax.cond(is_due, lambda: updated(s_params, s_opt, replay, key, hypers, q_params, q_target),
                                 lambda: unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics))
 
-        def update(runs):
-            args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms, runs.diagnostics,
-                    runs.q_params, runs.q_target, due)
-            if config.state_update_mode == "map":
-                s_params, s_opt, terms, keys, feats, diag = jax.lax.map(per_run, args)
-            else:  # every run computes the update, the due ones keep it: one wide program instead of R narrow ones
-                def every_run(s_params, s_opt, replay, key, hypers, prior_terms, diagnostics, q_params, q_target, is_due):
-                    new = updated(s_params, s_opt, replay, key, hypers, q_params, q_target)
-                    old = unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics)
-                    return jax.tree_util.tree_map(lambda a, b: jnp.where(is_due, a, b), new, old)
-                s_params, s_opt, terms, keys, feats, diag = jax.vmap(every_run)(*args)
-            replay = runs.replay.replace(data={**runs.replay.data, **feats}) if cached else runs.replay
-            return runs.replace(
-                s_params=s_params, s_target=s_params, s_opt=s_opt, prior_terms=terms, key=keys, replay=replay,
-                diagnostics=diag, state_updates=runs.state_updates + due,
-                next_state_update=runs.next_state_update + due * config.state_update_every)
+        def every_run(s_params, s_opt, replay, key, hypers, prior_terms, diagnostics, q_params, q_target, is_due):
+            new = updated(s_params, s_opt, replay, key, hypers, q_params, q_target)
+            old = unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics)
+            return jax.tree_util.tree_map(lambda a, b: jnp.where(is_due, a, b), new, old)
 
-        return jax.lax.cond(jnp.any(due), update, lambda r: r, runs)
+        args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms, runs.diagnostics,
+                runs.q_params, runs.q_target, due)
+        if vmapped:  # one wide program instead of R narrow ones
+            s_params, s_opt, terms, keys, feats, diag = jax.vmap(every_run)(*args)
+        else:
+            s_params, s_opt, terms, keys, feats, diag = jax.lax.map(per_run, args)
+        replay = runs.replay.replace(data={**runs.replay.data, **feats}) if cached else runs.replay
+        return runs.replace(
+            s_params=s_params, s_target=s_params, s_opt=s_opt, prior_terms=terms, key=keys, replay=replay,
+            diagnostics=diag, state_updates=runs.state_updates + due,
+            next_state_update=runs.next_state_update + due * config.state_update_every)
+
+    def maybe_state_update(runs: RunState):
+        """"map" / "vmap": every due run updates at the end of the step on which it fell due."""
+        due = due_runs(runs)
+        vmapped = config.state_update_mode == "vmap"
+        return jax.lax.cond(jnp.any(due), lambda r: state_update_of(r, due, vmapped), lambda r: r, runs)
+
+    def coalesced_state_update(runs: RunState, held):
+        """"coalesce": the waiting runs' update when ``coalesce_release`` says so. `held` [R]: the runs that
+        waited through this step (they are still due: nothing their being due depends on changed)."""
+        due = due_runs(runs)
+        cap = runs.hypers["max_state_updates"]
+        later = ((runs.episodes < runs.next_state_update) & (runs.next_state_update < config.episodes)
+                 & ((cap == 0) | (runs.state_updates.astype(jnp.float32) < cap)))
+        eta = steps_to_due(runs.episodes, runs.next_state_update, runs.env_steps)
+        release, wait = coalesce_release(due, held, runs.update_wait, later, eta, config.coalesce_wait_steps)
+        runs = runs.replace(update_wait=wait)
+        return jax.lax.cond(release, lambda r: state_update_of(r, due, True), lambda r: r, runs)
 
     def env_step(runs, actions):
         """Every run's envs stepped as one flat batch [R * N]: ``step_batch`` gathers the restarts
@@ -467,9 +572,15 @@ def make_train(config: TrainConfig) -> Trainer:
         new = env.step_batch(states, actions.reshape(-1))
         return jax.tree_util.tree_map(lambda x: x.reshape(actions.shape[0], N, *x.shape[1:]), new)
 
+    coalesce = config.state_update_mode == "coalesce" and rep in STATE_UPDATED
+
     def step(runs, _):
         actions, feats, keys, k_q = jax.vmap(act)(runs)
         new = env_step(runs, actions)
+        if coalesce:  # a run with a pending State-Net update waits: its step is computed and dropped
+            held = runs.update_wait >= 0
+            runs, metrics = jax.vmap(learn)(runs, new, actions, feats, keys, k_q, ~held)
+            return coalesced_state_update(runs, held), metrics
         runs, metrics = jax.vmap(learn)(runs, new, actions, feats, keys, k_q)
         if rep in STATE_UPDATED:
             runs = maybe_state_update(runs)

@@ -1,0 +1,171 @@
+"""state_update_mode="coalesce": a due run waits, untouched, and the waiting runs update together.
+
+What each run computes must not change, only when (in lockstep time) it computes it:
+- "coalesce" and "vmap" compute a State-Net update by the same vmapped program, so a run's episode log
+  under "coalesce" equals its log under "vmap" bit for bit;
+- "map" computes the update per run, unbatched: the same update up to float reassociation (a few ulps in
+  the gradients, which Adam's normalisation and then the chaotic RL trajectory amplify), so against "map"
+  the logs are equal bit for bit up to each run's first State-Net update and that update's loss terms
+  agree within float tolerance (as "vmap" and "map" do in tests/test_train.py).
+The programs here run one lockstep step per chunk (chunk_steps=1), so every step of every run is checked.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rsprior_jax import config as C
+from rsprior_jax.train import LOG_FIELDS, PRIOR_TERMS, chunk_limit, coalesce_release, init_args, make_train
+
+W = 50
+RUN = dict(num_seeds=3, episodes=12, random_episodes=4, state_update_every=4, chunk_steps=1, coalesce_wait_steps=W)
+SEED = 1
+# Leaves a State-Net update never touches (it sets s_params, s_target, s_opt, key, prior_terms, diagnostics, the
+# update counters and the replay's cached states).
+KEPT_BY_UPDATE = ("env", "episode_log", "episodes", "env_steps", "q_params", "q_target", "q_opt", "q_updates")
+
+
+def _per_run_equal(a, b):
+    """{leaf path: [R] bool}: each run's leaf equal in `a` and `b`."""
+    eq = lambda x, y: jnp.all((x == y).reshape(x.shape[0], -1), axis=1)
+    flat = jax.tree_util.tree_flatten_with_path(jax.tree_util.tree_map(eq, a, b))[0]
+    return {jax.tree_util.keystr(p): np.asarray(v) for p, v in flat}
+
+
+_START = {}
+
+
+def _steps(mode, until=None):
+    """One lockstep step per chunk to the budget (or `until(runs)`) -> (trainer, [(before, after)] per step)."""
+    cfg = C.preset("tiny", **RUN, state_update_mode=mode)
+    tr = make_train(cfg)
+    copy = jax.jit(lambda r: jax.tree_util.tree_map(jnp.copy, r))
+    if not _START:  # every mode starts from the same state: its init is compiled once
+        _START["runs"] = tr.init(*init_args(cfg, C.hypers(), SEED))
+    runs = copy(_START["runs"])
+    states = [copy(runs)]
+    for _ in range(chunk_limit(cfg, tr.env.config.max_steps)):
+        if int(np.asarray(runs.episodes).min()) >= cfg.episodes or (until and until(runs)):
+            break
+        runs, _ = tr.chunk(runs)  # donates its input: the list keeps copies
+        states.append(copy(runs))
+    return tr, list(zip(states[:-1], states[1:]))
+
+
+@pytest.fixture(scope="module")
+def coalesced():
+    return _steps("coalesce")
+
+
+def test_a_waiting_run_is_untouched_and_waits_at_most_the_bound(coalesced):
+    tr, steps = coalesced
+    held_steps = 0
+    for before, after in steps:
+        held = np.asarray(before.update_wait) >= 0
+        updated = np.asarray(after.state_updates) > np.asarray(before.state_updates)
+        assert np.asarray(after.update_wait).max() <= W
+        if not held.any():
+            continue
+        held_steps += int((held & ~updated).sum())
+        eq = _per_run_equal(before.replace(update_wait=after.update_wait), after)
+        for path, same in eq.items():
+            # a held run released on this step takes no env step either; its update sets only its own leaves
+            kept = any(path.startswith("." + k) for k in KEPT_BY_UPDATE) or (path.startswith(".replay")
+                                                                               and "feat" not in path)
+            must = held if kept else held & ~updated
+            assert same[must].all(), path
+    assert held_steps > 0  # runs did wait (else this test checked nothing)
+    # A waiting run's steps are not env steps: each run stepped exactly on the steps it was not held.
+    stepped = sum((np.asarray(b.update_wait) < 0).astype(int) for b, _ in steps)
+    np.testing.assert_array_equal(np.asarray(steps[-1][1].env_steps), stepped)
+    assert (np.asarray(steps[-1][1].episodes) == RUN["episodes"]).all()  # the budget finished within chunk_limit
+
+
+def test_updates_coincide(coalesced):
+    _, steps = coalesced
+    events = [int((np.asarray(a.state_updates) - np.asarray(b.state_updates)).sum()) for b, a in steps]
+    events = [n for n in events if n]
+    assert sum(events) == 2 * RUN["num_seeds"]  # episodes 4 and 8 of every run
+    assert len(events) < sum(events)  # some update events served several runs
+
+
+def test_episode_logs_equal_vmap_bit_for_bit(coalesced):
+    _, steps = coalesced
+    _, ref = _steps("vmap")
+    got, want = steps[-1][1], ref[-1][1]
+    for f in LOG_FIELDS:
+        np.testing.assert_array_equal(np.asarray(got.episode_log[f]), np.asarray(want.episode_log[f]), err_msg=f)
+    np.testing.assert_array_equal(np.asarray(got.state_updates), np.asarray(want.state_updates))
+    # vmap steps every run every lockstep step; coalesce only the runs not waiting
+    assert (np.asarray(got.env_steps) <= np.asarray(want.env_steps)).all()
+
+
+def test_equal_to_map_through_the_first_update(coalesced):
+    """Bit for bit up to the first State-Net update; the update itself within float reassociation."""
+    _, steps = coalesced
+    _, ref = _steps("map", until=lambda r: int(np.asarray(r.state_updates).min()) >= 1)
+
+    def at_first_update(steps):
+        out = {}
+        for _, after in steps:
+            for r in np.nonzero(np.asarray(after.state_updates) == 1)[0]:
+                out.setdefault(int(r), jax.tree_util.tree_map(lambda x: np.asarray(x[r]),
+                                                              (after.episode_log, after.prior_terms, after.env_steps)))
+        return out
+
+    got, want = at_first_update(steps), at_first_update(ref)
+    assert sorted(got) == sorted(want) == list(range(RUN["num_seeds"]))
+    for r in got:
+        (log, terms, env_steps), (log_m, terms_m, env_steps_m) = got[r], want[r]
+        assert env_steps == env_steps_m  # the same own step of the run (lockstep time differs)
+        for f in LOG_FIELDS:
+            np.testing.assert_array_equal(log[f], log_m[f], err_msg=f)
+        for k in PRIOR_TERMS:  # float32, vmapped vs unbatched
+            np.testing.assert_allclose(terms[k], terms_m[k], rtol=5e-3, atol=1e-5, err_msg=k)
+
+
+def test_release_rule():
+    inf = np.inf
+    b = lambda *v: jnp.array(v, bool)
+    i = lambda *v: jnp.array(v, jnp.int32)
+    f = lambda *v: jnp.array(v, jnp.float32)
+    # run 0 just fell due; run 1 will be due in 3 steps: run 0 waits for it
+    release, wait = coalesce_release(b(1, 0, 0), b(0, 0, 0), i(-1, -1, -1), b(0, 1, 0), f(inf, 3, inf), 50)
+    assert not release and wait.tolist() == [0, -1, -1]
+    # ... a run expected later than the deadline, or one that will not fall due again (finished), never holds it
+    release, wait = coalesce_release(b(1, 0, 0), b(0, 0, 0), i(-1, -1, -1), b(0, 1, 0), f(inf, 51, inf), 50)
+    assert release and wait.tolist() == [-1, -1, -1]
+    release, _ = coalesce_release(b(1, 0, 0), b(0, 0, 0), i(-1, -1, -1), b(0, 0, 0), f(inf, 3, 3), 50)
+    assert release
+    # the deadline counts from the oldest waiting run: 47 steps waited + 1, 2 left < 3
+    release, _ = coalesce_release(b(1, 0, 0), b(1, 0, 0), i(47, -1, -1), b(0, 1, 0), f(inf, 3, inf), 50)
+    assert release
+    # the bound: waited 50 steps -> released whatever the others do; both due runs update
+    release, wait = coalesce_release(b(1, 1, 0), b(1, 1, 0), i(49, 10, -1), b(0, 0, 1), f(inf, inf, 1), 50)
+    assert release and wait.tolist() == [-1, -1, -1]
+    # the last straggler falls due: everyone waiting is released at once
+    release, _ = coalesce_release(b(1, 1, 1), b(1, 1, 0), i(5, 4, -1), b(0, 0, 0), f(inf, inf, inf), 50)
+    assert release
+    # no bound (0): a due run updates on the step it fell due
+    release, _ = coalesce_release(b(0, 1, 0), b(0, 0, 0), i(-1, -1, -1), b(1, 0, 1), f(1, inf, 1), 0)
+    assert release
+
+
+def test_finished_and_far_runs_do_not_block(coalesced):
+    """In the program: run 1 due, run 0 finished, run 2 far from due -> run 1 updates at once."""
+    tr, _ = coalesced
+    cfg = tr.config
+
+    def start(run2_episodes, run2_steps):
+        runs = jax.tree_util.tree_map(np.asarray, _START["runs"])
+        return runs.replace(episodes=np.array([cfg.episodes, 4, run2_episodes], np.int32),
+                            next_state_update=np.array([cfg.episodes, 4, 8], np.int32),
+                            env_steps=np.array([300, 60, run2_steps], np.int32))
+
+    runs, _ = tr.chunk(start(1, 60))  # run 2: 7 episodes to go at 1 per 60 steps
+    assert np.asarray(runs.state_updates).tolist() == [0, 1, 0]
+    assert np.asarray(runs.update_wait).tolist() == [-1, -1, -1]
+    runs, _ = tr.chunk(start(7, 70))  # run 2: 1 episode to go at 1 per 10 steps (<= W): run 1 waits
+    assert np.asarray(runs.state_updates).tolist() == [0, 0, 0]
+    assert np.asarray(runs.update_wait).tolist() == [-1, 0, -1]
