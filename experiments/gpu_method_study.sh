@@ -20,8 +20,11 @@ sweep() {  # sweep NAME [sweep args...]: one sweep folder $OUT/NAME, its log bes
   echo "$name exit $?: $(tail -n 2 "$OUT/$name.log" | tr '\n' ' ')"
   rm -rf "$OUT/$name/inflight"
 }
+MEM=$(nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits | head -n 1)
 if [ "$MODE" = select ]; then
-  sweep dynamic --chunk-size 36 \
+  # all 9 x N dynamic runs in one program where the card holds them (~0.9 GB a run), else two chunks
+  if [ "${MEM:-0}" -gt 100000 ]; then DYN_CHUNK=$((9 * N)); else DYN_CHUNK=$((9 * N / 2)); fi
+  sweep dynamic --chunk-size "$DYN_CHUNK" \
     --point default \
     --point quantile_10_30 dynamics_pair_frac=0.1 causality_pair_frac=0.3 \
     --point quantile_25_50 dynamics_pair_frac=0.25 causality_pair_frac=0.5 \
