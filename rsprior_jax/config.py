@@ -33,7 +33,7 @@ class TrainConfig:
     """Registered arena name or path of an arena MJCF."""
     env_overrides: tuple = ()
     """(name, value) pairs passed to ``envs.make`` (e.g. (("n_beams", 40),))."""
-    num_seeds: int = 3
+    num_seeds: int = 10
     """Independent runs trained at once (each its own init, exploration and replay)."""
     num_envs: int = 16
     """Environments per run, stepped in lockstep."""
@@ -182,7 +182,7 @@ def hypers(**overrides) -> dict[str, Any]:
 
 
 PRESETS = {
-    # One GPU: 3 seeds x 16 envs, the paper's 1200-episode budget per run.
+    # One GPU: 10 seeds x 16 envs, the paper's 1200-episode budget per run.
     "default": TrainConfig(),
     # This 2-core CPU in a few minutes: small sensors, few episodes; learns little.
     "tiny": TrainConfig(num_seeds=2, num_envs=4, episodes=24, buffer_capacity=400, chunk_steps=25,
