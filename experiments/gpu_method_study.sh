@@ -1,50 +1,45 @@
 #!/usr/bin/env bash
-# The reliability study of the reward-shaped priors on env1 (results/method_study/PLAN.md), on one GPU.
-#   STUDY_SEED=1000 SEEDS=8 (selection seeds)   bash experiments/gpu_method_study.sh select
-#   STUDY_SEED=2000 SEEDS=10 (report seeds)     bash experiments/gpu_method_study.sh report 'NAME k=v ...' [--set ...]
-# "select" trains every arm of the plan: the dynamic arms (hyperparameter points of the default
-# static config) as one sweep, and each static arm as its own sweep, all as processes sharing the
-# GPU at once. "report" trains the chosen arm, the current default and the autoencoder on the
-# report seeds. Sweep folders are archived as $OUT/<mode>.tgz (runs/*.json, results.csv, summary.md).
+# The reliability study of the reward-shaped priors on env1 (results/method_study/PLAN.md), in one
+# GPU call:   bash experiments/gpu_method_study.sh
+# 1. Selection seeds (base 1000, SEL seeds): every arm of the plan, the dynamic arms (hyperparameter
+#    points of the default static config) as one sweep, each static arm as its own sweep; at the
+#    same time, on the report seeds (base 2000, REP seeds), the current default and the autoencoder.
+# 2. The plan's choice rule picks an arm from the selection seeds alone
+#    (method_study_report.py --choose); that arm is then trained on the report seeds.
+# All sweeps are processes sharing the GPU. Sweep folders are archived as $OUT/study.tgz.
 set -u
-MODE=${1:?select or report}
-shift
 source "$(dirname "$0")/gpu_start.sh"
-gpu_start "$MODE"
+gpu_start study
 export XLA_PYTHON_CLIENT_PREALLOCATE=false OMP_NUM_THREADS=2
-S=${STUDY_SEED:-1000}; N=${SEEDS:-8}; T=${STUDY_TIMEOUT:-540}
-sweep() {  # sweep NAME [sweep args...]: one sweep folder $OUT/NAME, its log beside it
-  local name=$1; shift
-  /usr/bin/time -f "$name %e s wall" timeout -s INT "$T" python -m rsprior_jax.sweep --env env1 --seeds "$N" --seed "$S" \
-    --out "$OUT/$name" --no-progress --overwrite "$@" > "$OUT/$name.log" 2>&1
+SEL=${SEL:-8}; REP=${REP:-10}; T=${STUDY_TIMEOUT:-380}
+HERE=$(dirname "$0")
+sweep() {  # sweep NAME BASE_SEED SEEDS [sweep args...]: one sweep folder $OUT/NAME, its log beside it
+  local name=$1 base=$2 n=$3; shift 3
+  /usr/bin/time -f "$name %e s wall" timeout -s INT "$T" python -m rsprior_jax.sweep --env env1 --seeds "$n" \
+    --seed "$base" --out "$OUT/$name" --no-progress --overwrite "$@" > "$OUT/$name.log" 2>&1
   echo "$name exit $?: $(tail -n 2 "$OUT/$name.log" | tr '\n' ' ')"
   rm -rf "$OUT/$name/inflight"
 }
-MEM=$(nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits | head -n 1)
-if [ "$MODE" = select ]; then
-  # all 9 x N dynamic runs in one program where the card holds them (~0.9 GB a run), else two chunks
-  if [ "${MEM:-0}" -gt 100000 ]; then DYN_CHUNK=$((9 * N)); else DYN_CHUNK=$((9 * N / 2)); fi
-  sweep dynamic --chunk-size "$DYN_CHUNK" \
-    --point default \
-    --point quantile_10_30 dynamics_pair_frac=0.1 causality_pair_frac=0.3 \
-    --point quantile_25_50 dynamics_pair_frac=0.25 causality_pair_frac=0.5 \
-    --point no_dynamics_priors w_proportionality=0 w_repeatability=0 \
-    --point two_updates max_state_updates=2 \
-    --point aligned align_states=1 \
-    --point branch_priors w_branch=1 \
-    --point reg_sum w_reg_sum=0.001 \
-    --point combined dynamics_pair_frac=0.1 causality_pair_frac=0.3 align_states=1 w_branch=1 &
-  sweep beams40 --chunk-size "$N" --point default --env-set n_beams=40 &
-  sweep camera_only --chunk-size "$N" --point default --set modality=camera &
-  sweep lidar_only --chunk-size "$N" --point default --set modality=lidar &
-  sweep rmsnorm_fusion --chunk-size "$N" --point default --set fusion=rmsnorm &
-  sweep paper --chunk-size "$N" --preset paper --point default &
-  wait
-else
-  CHOSEN=${1:?the chosen point, e.g. 'aligned align_states=1'}; shift
-  sweep chosen --chunk-size "$N" --point $CHOSEN "$@" &
-  sweep current_default --chunk-size "$N" --point default &
-  sweep autoencoder --chunk-size "$N" --point default --set representation=autoencoder &
-  wait
+declare -A STATIC=([dynamic]="" [beams40]="--env-set n_beams=40" [camera_only]="--set modality=camera"
+                   [rmsnorm_fusion]="--set fusion=rmsnorm" [paper]="--preset paper")
+POINTS=("default" "quantile_10_30 dynamics_pair_frac=0.1 causality_pair_frac=0.3"
+        "no_dynamics_priors w_proportionality=0 w_repeatability=0" "two_updates max_state_updates=2"
+        "aligned align_states=1" "branch_priors w_branch=1"
+        "combined dynamics_pair_frac=0.1 causality_pair_frac=0.3 align_states=1 w_branch=1")
+args=(); for p in "${POINTS[@]}"; do args+=(--point $p); done
+pids=()
+sweep select_dynamic 1000 "$SEL" --chunk-size $(( ${#POINTS[@]} * SEL )) "${args[@]}" & pids+=($!)
+for s in beams40 camera_only rmsnorm_fusion paper; do
+  sweep "select_$s" 1000 "$SEL" --chunk-size "$SEL" ${STATIC[$s]} --point default & pids+=($!)
+done
+sweep report_current_default 2000 "$REP" --chunk-size "$REP" --point default &
+sweep report_autoencoder 2000 "$REP" --chunk-size "$REP" --set representation=autoencoder --point default &
+wait "${pids[@]}"
+choice=$(python "$HERE/method_study_report.py" choose "$OUT"/select_* --baseline select_dynamic --choose)
+echo "chosen on the selection seeds: $choice"
+folder=${choice%%|*}; rest=${choice#*|}; point=${rest%%|*}; kv=${rest#*|}
+if [ -n "$folder" ] && [ "$folder/$point" != "dynamic/default" ]; then
+  sweep report_chosen 2000 "$REP" --chunk-size "$REP" ${STATIC[$folder]} --point "$point" $kv &
 fi
+wait
 nvidia-smi --query-gpu=memory.used --format=csv,noheader

@@ -1,6 +1,7 @@
 """Tables and curves of the reliability study (results/method_study/PLAN.md) from its sweep folders.
 
     python experiments/method_study_report.py select DIR [DIR ...] --out results/method_study
+    python experiments/method_study_report.py choose DIR [DIR ...] --choose   # prints FOLDER|POINT|k=v ...
 
 Each DIR is a sweep folder (or a folder of sweep folders); every (sweep folder, point) is one arm.
 Writes <mode>_arms.json (per arm: per-seed success, crash and diagnostics, mean, IQM and 95%
@@ -51,6 +52,27 @@ def load_arms(paths):
     return {k: sorted(v, key=lambda r: r["seed"]) for k, v in arms.items()}
 
 
+def points_of(paths):
+    """{arm name: (static folder key, point name, {hyper: value})} from each sweep folder's sweep.json."""
+    out = {}
+    for d in _sweep_dirs(paths):
+        with open(os.path.join(d, "sweep.json")) as f:
+            manifest = json.load(f)
+        folder = os.path.basename(os.path.normpath(d))
+        for name, values in manifest.get("points", []):
+            arm = folder + ("" if name == "default" else f"/{name}")
+            out[arm] = (folder.removeprefix("select_"), name, values)
+    return out
+
+
+def choose(summary, excluded=("select_camera_only",)):
+    """The plan's rule: highest worst-seed success among arms with mean success >= 0.85 (ties by mean);
+    if none qualifies, the arm with the highest worst seed. Camera-only arms do not qualify."""
+    arms = {k: v for k, v in summary.items() if k.split("/")[0] not in excluded}
+    qualified = {k: v for k, v in arms.items() if v["success"]["mean"] >= 0.85} or arms
+    return max(qualified, key=lambda k: (qualified[k]["worst_success"], qualified[k]["success"]["mean"]))
+
+
 def arm_summary(runs):
     success = np.array([_num(r["success_rate"]) for r in runs])
     crash = np.array([_num(r["crash_ratio"]) for r in runs])
@@ -76,11 +98,17 @@ def main(argv=None):
     p.add_argument("dirs", nargs="+")
     p.add_argument("--out", default="results/method_study")
     p.add_argument("--baseline", default="dynamic", help="arm the others are compared with (paired seeds)")
+    p.add_argument("--choose", action="store_true", help="print the arm the plan's choice rule picks and stop")
     args = p.parse_args(argv)
     arms = load_arms(args.dirs)
     if not arms:
         raise SystemExit(f"no finished sweep runs under {args.dirs}")
     summary = {name: arm_summary(runs) for name, runs in arms.items()}
+    if args.choose:
+        arm = choose(summary)
+        folder, point, values = points_of(args.dirs)[arm]
+        print(f"{folder}|{point}|" + " ".join(f"{k}={v:g}" for k, v in values.items()))
+        return
     base = summary.get(args.baseline)
     for name, s in summary.items():
         if base is not None and name != args.baseline:
