@@ -127,6 +127,54 @@ def test_cli_writes_the_analysis_folder(tiny_run):
     assert all(0.0 <= v <= 1.0 for v in rob["crash_while_dark"] if v is not None)
     rows = open(os.path.join(out, "correlations.csv")).read().splitlines()
     assert rows[0].split(",")[3:] == list(rollouts.GROUND_TRUTH) and len(rows) == 1 + 5
+    # Every seed on both sources, labelled.
+    for name in ("correlations_probe.csv", "correlations_seeds.csv", "seeds.csv", "pca_variance_probe.png"):
+        assert os.path.getsize(os.path.join(out, name)) > 0, name
+    assert m["own_rollouts"]["label"] == "own rollouts" and m["probe_set"]["label"] == "probe set"
+    for source in ("own_rollouts", "probe_set"):
+        s = m[source]
+        assert len(s["n_components"]["per_seed"]) == 2 and s["n_components"]["min"] <= s["n_components"]["max"]
+        assert set(s["ridge_r2"]) == set(rollouts.GROUND_TRUTH) and set(s["correlations"]) >= {"PC1"}
+        assert all(0 <= v <= 1 for v in s["correlations"]["PC1"]["distance"]["per_seed"])  # |r|
+    assert m["own_rollouts"]["n_components"]["per_seed"] == m["per_seed"]["n_components"]["per_seed"]
+    assert m["probe_set"]["samples"]["per_seed"] == [256, 256]
+    assert pca["probe_set"]["n_components_per_seed"]["per_seed"] == m["probe_set"]["n_components"]["per_seed"]
+    seeds_rows = open(os.path.join(out, "seeds.csv")).read().splitlines()
+    assert [r.split(",")[:2] for r in seeds_rows[1:]] == [["own rollouts", "0"], ["own rollouts", "1"],
+                                                         ["probe set", "0"], ["probe set", "1"]]
+
+
+def test_probe_set_is_the_same_for_every_run_and_seed_of_an_arena(tiny_run, tmp_path):
+    """Two runs of env1 (other seed, representation and seed count) are analysed on the same probe
+    observations, which are probe.probe_dataset's; their states of it differ."""
+    from rsprior_jax import probe
+    from rsprior_jax.analysis import seeds
+    from rsprior_jax.drivers.analyze import probe_states
+
+    other = str(tmp_path / "other")
+    runner.train(C.preset("tiny", episodes=4, num_seeds=3, representation="true_pose"), C.hypers(), other, seed=5,
+                 progress=False, log=lambda *_: None)
+    found = {}
+    for folder in (tiny_run, other):
+        trainer, runs, config, _, _ = rundir.load_run(folder)
+        found[folder] = probe_states(trainer, runs, config.probe_size)
+        truth = probe.probe_dataset(trainer.env, config.probe_size)["truth"]
+        np.testing.assert_array_equal(found[folder]["truth"], truth)
+        per_seed = [rollouts.probe_samples(found[folder], r) for r in range(config.num_seeds)]
+        for states, t, names, split in per_seed[1:]:  # every seed: the same ground truth, rows and split
+            np.testing.assert_array_equal(t, per_seed[0][1])
+            assert names == per_seed[0][2] and split == config.probe_size // 2
+    a, b = found[tiny_run], found[other]
+    assert a["fingerprint"] == b["fingerprint"] and a["probe_seed"] == probe.PROBE_SEED
+    np.testing.assert_array_equal(a["truth"], b["truth"])
+    assert a["state"].shape[:2] == (2, 256) and b["state"].shape[:2] == (3, 256)
+    assert not np.allclose(a["state"][0], a["state"][1])  # two seeds' State-Nets, one probe set
+    # Through the analysis: metrics.json names the same set for both runs.
+    got = [analyze_run(f, episodes=2, tsne_points=20, out=str(tmp_path / f"an{i}"), log=lambda *_: None)
+           for i, f in enumerate((tiny_run, other))]
+    assert got[0]["probe_set"]["fingerprint"] == got[1]["probe_set"]["fingerprint"] == a["fingerprint"]
+    assert got[1]["probe_set"]["label"] == seeds.LABELS[seeds.PROBE]
+    assert len(got[1]["probe_set"]["n_components"]["per_seed"]) == 3
 
 
 def test_bad_arguments_are_one_sentence(tiny_run, tmp_path):

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rsprior_jax import acting, rundir
+from rsprior_jax import acting, probe, rundir
 from rsprior_jax.analysis import metrics
 from rsprior_jax.analysis.report import DEFAULT_LIGHTS_OFF, check_arguments, write_analysis
 from rsprior_jax.drivers.plots import learning_curves
@@ -43,13 +43,37 @@ def collect(rollout: Callable, runs, key, dark: tuple[int, int] = (0, 0)) -> dic
     return jax.tree_util.tree_map(np.asarray, records)
 
 
+def probe_states(trainer, runs, size: int) -> dict:
+    """The arena's fixed probe set (``probe.probe_dataset``, the same for every run of the arena) through each
+    run's State-Net -> ``analysis.write_analysis``'s ``probe``: state [R, P, n], truth [P, 6], target [P, 2],
+    fingerprint (SHA-256 of the observations, poses and targets), size, probe_seed."""
+    import hashlib
+
+    data = probe.probe_dataset(trainer.env, size)
+    args = tuple(jnp.asarray(a) for a in (data["camera"], data["lidar"], data["pose"], data["target"]))
+    feats = jax.jit(jax.vmap(lambda p, cam, lid, pose, tgt: trainer.policy_features(
+        p, {"camera": cam, "lidar": lid}, pose, tgt), in_axes=(0, None, None, None, None)))(runs.s_params, *args)
+    digest = hashlib.sha256()
+    for k in ("camera", "lidar", "pose", "target"):
+        digest.update(np.ascontiguousarray(data[k]).tobytes())
+    return {"state": np.asarray(feats), "truth": data["truth"], "target": data["target"],
+            "fingerprint": digest.hexdigest(), "size": int(size), "probe_seed": probe.PROBE_SEED}
+
+
+def _ridge_r2(states, truth, split):
+    """Held-out R^2 of the ridge read-out on standardised states (``probe.standardised_r2``), host floats."""
+    return np.asarray(probe.standardised_r2(np.asarray(states, np.float32), np.asarray(truth, np.float32), int(split)))
+
+
 def analyze_run(run_dir: str, episodes: int = 32, seed_index: int = 0, lights_off: tuple[int, int] | None = None,
                 knn_k: int = 5, variance_threshold: float = metrics.VARIANCE_THRESHOLD, tsne_points: int = 2000,
                 rollout_seed: int = 0, out: str | None = None, log=print) -> dict:
     """Analyse a trained run folder; writes `out` (default ``run_dir/analysis``) and returns the key numbers.
 
     `episodes` greedy rollouts per run, lights-off window ``(first dark step, dark steps)``
-    (default ``DEFAULT_LIGHTS_OFF``). The returned dict is ``analysis.write_analysis``'s.
+    (default ``DEFAULT_LIGHTS_OFF``). Every metric is computed on each seed's own greedy
+    rollouts and on the arena's fixed probe set of ``config.probe_size`` random-exploration
+    observations (``probe_states``). The returned dict is ``analysis.write_analysis``'s.
     Bad arguments or a folder that is not a trained run raise ValueError (one sentence).
     """
     check_arguments(episodes, knn_k, variance_threshold, tsne_points)
@@ -76,9 +100,11 @@ def analyze_run(run_dir: str, episodes: int = 32, seed_index: int = 0, lights_of
     run = {"run_dir": run_dir, "env": config.env, "representation": config.representation,
            "control_period": env.control_period, "arena": env.spec, "reach_distance": env.config.reach_distance,
            "num_targets": env.num_targets}
+    log(f"probe set: {config.probe_size} random-exploration observations of {config.env}")
     result = write_analysis(out, lit, dark, run, seed_index, dark_start, dark_steps, knn_k=knn_k,
                             variance_threshold=variance_threshold, tsne_points=tsne_points,
-                            rollout_seed=rollout_seed, log=log)
+                            rollout_seed=rollout_seed, log=log, probe=probe_states(trainer, runs, config.probe_size),
+                            r2_fn=_ridge_r2)
     learning_curves(*rundir.episode_log(runs), os.path.join(out, "learning_curves.png"),
                     title=f"{config.env}, {config.representation}, n={result['state_dim']}")
     return result
