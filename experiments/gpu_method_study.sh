@@ -10,6 +10,7 @@
 set -u
 source "$(dirname "$0")/gpu_start.sh"
 gpu_start study
+trap 'exit 143' TERM  # a stop still archives what finished (gpu_start's EXIT trap)
 export XLA_PYTHON_CLIENT_PREALLOCATE=false OMP_NUM_THREADS=2
 SEL=${SEL:-8}; REP=${REP:-10}; T=${STUDY_TIMEOUT:-380}
 HERE=$(dirname "$0")
@@ -38,6 +39,7 @@ wait "${pids[@]}"
 choice=$(python "$HERE/method_study_report.py" choose "$OUT"/select_* --baseline select_dynamic --choose)
 echo "chosen on the selection seeds: $choice"
 folder=${choice%%|*}; rest=${choice#*|}; point=${rest%%|*}; kv=${rest#*|}
+T=$(( ${CALL_BUDGET:-560} - SECONDS )); [ "$T" -lt 60 ] && T=60  # what is left of the call
 if [ -n "$folder" ] && [ "$folder/$point" != "dynamic/default" ]; then
   sweep report_chosen 2000 "$REP" --chunk-size "$REP" ${STATIC[$folder]} --point "$point" $kv &
 fi
