@@ -511,34 +511,53 @@ def make_train(config: TrainConfig) -> Trainer:
 
     def state_update_of(runs: RunState, due, vmapped: bool):
         """The State-Net update of the `due` runs [R] bool: per due run in turn (``lax.map`` of a ``lax.cond``),
-        or computed for every run at once by one vmapped program and kept by the due ones."""
+        or with its E gradient steps computed for every run at once by one vmapped program (kept by the due
+        ones) and the rest (diagnostics, alignment, cached-state refresh: large batches through the State-Net,
+        which under vmap would be grouped convolutions) per due run in turn."""
 
-        def updated(s_params, s_opt, replay, key, hypers, q_params, q_target):
+        def steps(s_params, s_opt, replay, key, hypers):
             k_use, k_next = jax.random.split(key)
-            new_params, s_opt, terms, fractions = state_update_steps(s_params, s_opt, replay, k_use, hypers)
+            return (*state_update_steps(s_params, s_opt, replay, k_use, hypers), k_next)
+
+        def finish(s_params, new_params, fractions, q_params, q_target, replay, hypers):
             new_params, diag = after_update(s_params, new_params, fractions, q_params, q_target, replay, hypers)
             feats = refresh_features(new_params, replay) if cached else {}
+            return new_params, feats, diag
+
+        def updated(s_params, s_opt, replay, key, hypers, q_params, q_target):
+            new_params, s_opt, terms, fractions, k_next = steps(s_params, s_opt, replay, key, hypers)
+            new_params, feats, diag = finish(s_params, new_params, fractions, q_params, q_target, replay, hypers)
             return new_params, s_opt, terms, k_next, feats, diag
 
+        def cached_states(replay):
+            return {k: replay.data[k] for k in ("feat", "next_feat")} if cached else {}
+
         def unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics):
-            feats = {k: replay.data[k] for k in ("feat", "next_feat")} if cached else {}
-            return s_params, s_opt, prior_terms, key, feats, diagnostics
+            return s_params, s_opt, prior_terms, key, cached_states(replay), diagnostics
 
         def per_run(args):
             s_params, s_opt, replay, key, hypers, prior_terms, diagnostics, q_params, q_target, is_due = args
             return jax.lax.cond(is_due, lambda: updated(s_params, s_opt, replay, key, hypers, q_params, q_target),
                                 lambda: unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics))
 
-        def every_run(s_params, s_opt, replay, key, hypers, prior_terms, diagnostics, q_params, q_target, is_due):
-            new = updated(s_params, s_opt, replay, key, hypers, q_params, q_target)
-            old = unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics)
-            return jax.tree_util.tree_map(lambda a, b: jnp.where(is_due, a, b), new, old)
+        def finish_per_run(args):
+            s_params, new_params, fractions, q_params, q_target, replay, hypers, diagnostics, is_due = args
+            return jax.lax.cond(
+                is_due, lambda: finish(s_params, new_params, fractions, q_params, q_target, replay, hypers),
+                lambda: (s_params, cached_states(replay), diagnostics))
 
-        args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms, runs.diagnostics,
-                runs.q_params, runs.q_target, due)
-        if vmapped:  # one wide program instead of R narrow ones
-            s_params, s_opt, terms, keys, feats, diag = jax.vmap(every_run)(*args)
+        if vmapped:  # the gradient steps: one wide program instead of R narrow ones
+            new_params, s_opt, terms, fractions, keys = jax.vmap(steps)(runs.s_params, runs.s_opt, runs.replay,
+                                                                        runs.key, runs.hypers)
+            keep = lambda new, old: jax.tree_util.tree_map(
+                lambda a, b: jnp.where(due.reshape(-1, *[1] * (a.ndim - 1)), a, b), new, old)
+            s_opt, terms, keys = keep(s_opt, runs.s_opt), keep(terms, runs.prior_terms), keep(keys, runs.key)
+            s_params, feats, diag = jax.lax.map(finish_per_run, (
+                runs.s_params, new_params, fractions, runs.q_params, runs.q_target, runs.replay, runs.hypers,
+                runs.diagnostics, due))
         else:
+            args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms,
+                    runs.diagnostics, runs.q_params, runs.q_target, due)
             s_params, s_opt, terms, keys, feats, diag = jax.lax.map(per_run, args)
         replay = runs.replay.replace(data={**runs.replay.data, **feats}) if cached else runs.replay
         return runs.replace(

@@ -31,7 +31,14 @@ State-Net update (``--sections state_update``): the preset is trained up to its 
 State-Net update (so the replay holds what it holds then), and then one update event is
 timed apart, each compiled ahead of time, warmed up and repeated: one run's E gradient steps,
 the refresh of its cached states, and the R runs' E steps one after another (``lax.map``,
-what ``state_update_mode="map"`` does when all are due) and all at once (``vmap``).
+what ``state_update_mode="map"`` does when all are due) and all at once (``vmap``, what "vmap" and
+"coalesce" do). Then the same short training (``--episodes``, default the first two State-Net updates
+of the preset's schedule) runs under each of ``state_update_mode`` "map", "vmap" and "coalesce" in the
+same process, from the same initial state: each chunk compiled ahead of time (timed), two warm-up
+chunks, then the training timed up to ``min(--repeats, 3)`` times (median); reported per mode are the
+amortised env-steps/s (env steps the runs took, a waiting run's steps not counted, over the chunks'
+wall time), the lockstep steps, the update events (chunks with a State-Net update, their median time
+and that of the chunks without) and each run's episode count and State-Net updates.
 """
 
 from __future__ import annotations
@@ -198,7 +205,7 @@ def _check_state_update(config):
                          f"({', '.join(C.STATE_UPDATED)}); representation={config.representation!r} has none.")
 
 
-def bench_state_update(config, seed: int = 0, repeats: int = 5) -> dict:
+def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | None = None) -> dict:
     """One State-Net update event of the preset, its parts timed apart (see the module doc)."""
     _check_state_update(config)
     trainer = make_train(config)
@@ -221,7 +228,68 @@ def bench_state_update(config, seed: int = 0, repeats: int = 5) -> dict:
     if config.cache_features:
         res["refresh"] = _timed(trainer.refresh_features, first[0], first[2], repeats=repeats)
     res["at_once_over_in_turn"] = res["at_once"]["median_s"] / res["in_turn"]["median_s"]
+    res["device"] = device_info()
+    res["modes"] = bench_state_update_modes(config, seed=seed, repeats=min(repeats, 3), episodes=episodes)
+    base = res["modes"]["map"]["amortised_env_steps_per_s"]["median"]
+    for m in res["modes"].values():
+        m["speedup_vs_map"] = m["amortised_env_steps_per_s"]["median"] / base
     return res
+
+
+UPDATE_MODES = ("map", "vmap", "coalesce")
+
+
+def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: int | None = None,
+                             modes=UPDATE_MODES, warmup_chunks: int = WARMUP_RUNS) -> dict:
+    """The same short training under each ``state_update_mode``, side by side (see the module doc)."""
+    if episodes is None:  # through the schedule's first two State-Net updates
+        episodes = min(config.episodes, config.random_episodes + 2 * config.state_update_every)
+    out = {}
+    for mode in modes:
+        cfg = config.replace(state_update_mode=mode, episodes=episodes).validate()
+        trainer = make_train(cfg)
+        init = lambda: trainer.init(*init_args(cfg, C.hypers(), seed))
+        t0 = time.perf_counter()
+        compiled = trainer.chunk.lower(init()).compile()
+        compile_s = time.perf_counter() - t0
+        runs = init()
+        for _ in range(warmup_chunks):
+            runs = jax.block_until_ready(compiled(runs)[0])
+        trainings = []
+        for _ in range(repeats):
+            runs = jax.block_until_ready(init())
+            chunks, last = [], [np.asarray(runs.state_updates)]  # (seconds, State-Net updates in the chunk)
+
+            def on_chunk(_i, new, _m, seconds):
+                updates = np.asarray(new.state_updates)
+                chunks.append((seconds, int((updates - last[0]).sum())))
+                last[0] = updates
+
+            runs = run_chunks(compiled, runs, on_chunk, signals=False, done=budget_reached(cfg.episodes),
+                              limit=chunk_limit(cfg, trainer.env.config.max_steps)).runs
+            env_steps = int(np.asarray(runs.env_steps).sum()) * cfg.num_envs
+            total = sum(t for t, _ in chunks)
+            with_update = [t for t, n in chunks if n]
+            without = [t for t, n in chunks if not n]
+            trainings.append({
+                "chunks": len(chunks), "chunk_s_total": total, "env_steps": env_steps,
+                "lockstep_env_slots": len(chunks) * cfg.chunk_steps * cfg.num_envs * cfg.num_seeds,
+                "amortised_env_steps_per_s": env_steps / total,
+                "chunks_with_update": len(with_update), "updates_per_chunk_with_update": [n for _, n in chunks if n],
+                "chunk_with_update_median_s": statistics.median(with_update) if with_update else None,
+                "chunk_without_update_median_s": statistics.median(without) if without else None,
+                "episodes": np.asarray(runs.episodes).tolist(),
+                "state_updates": np.asarray(runs.state_updates).tolist(),
+                "run_env_steps": np.asarray(runs.env_steps).tolist()})
+        rates = [t["amortised_env_steps_per_s"] for t in trainings]
+        out[mode] = {"state_update_mode": mode, "num_runs": cfg.num_seeds, "num_envs": cfg.num_envs,
+                     "episodes": episodes, "chunk_steps": cfg.chunk_steps, "conv_impl": cfg.conv_impl,
+                     "coalesce_wait_steps": cfg.coalesce_wait_steps if mode == "coalesce" else None,
+                     "compile_s": compile_s, "warmup_chunks": warmup_chunks,
+                     "amortised_env_steps_per_s": {"median": statistics.median(rates), "min": min(rates),
+                                                   "max": max(rates)},
+                     "trainings": trainings}
+    return out
 
 
 def bench_sequential_train(config, steps: int, seed: int = 0, episode_length: float | None = None) -> dict:
@@ -362,6 +430,15 @@ def _table(report) -> str:
                      + f"; {su['num_runs']} runs in turn {su['in_turn']['median_s']:.3f} s, "
                      f"at once {su['at_once']['median_s']:.3f} s "
                      f"(at once / in turn {su['at_once_over_in_turn']:.2f})")
+        lines.append(f"{'mode':<10}{'runs':>6}{'compile s':>11}{'env-steps/s':>14}{'x map':>7}{'chunks':>8}"
+                     f"{'w/ update':>11}{'s/chunk w/':>12}{'s/chunk w/o':>13}")
+        for mode, m in su.get("modes", {}).items():
+            t = m["trainings"][0]
+            fmt = lambda v: f"{v:.3f}" if v is not None else "-"
+            lines.append(f"{mode:<10}{m['num_runs']:>6}{m['compile_s']:>11.1f}"
+                         f"{m['amortised_env_steps_per_s']['median']:>14,.0f}{m['speedup_vs_map']:>7.2f}"
+                         f"{t['chunks']:>8}{t['chunks_with_update']:>11}{fmt(t['chunk_with_update_median_s']):>12}"
+                         f"{fmt(t['chunk_without_update_median_s']):>13}")
     return "\n".join(lines)
 
 
@@ -436,7 +513,7 @@ def main(argv=None) -> dict:
                 r["speedup_vs_sequential_runs"] = r["runs_per_s"] * report["seq_train"]["estimated_run_wall_s"]
         if "state_update" in args.sections:
             print(f"State-Net update of {tcfg.num_seeds} runs ...", file=sys.stderr, flush=True)
-            report["state_update"] = bench_state_update(tcfg, args.seed, args.repeats)
+            report["state_update"] = bench_state_update(tcfg, args.seed, args.repeats, args.episodes)
     print(_table(report))
     if args.json:
         with open(args.json, "w") as f:
