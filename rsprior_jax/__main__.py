@@ -2,7 +2,9 @@
 
 ``python -m rsprior_jax export RUN_DIR OUT_FILE [--seed-index I]`` writes one run's policy file.
 
-Every bad input ends in one sentence on stderr and exit status 2, never a traceback.
+Every bad input ends in one sentence on stderr and exit status 2, a refused folder in one
+sentence and exit status 1, never a traceback; a stop (SIGINT/SIGTERM) before training began
+exits with status 130, after a checkpoint with 0.
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ def _cmd_export(args):
 
 def _report(summary, out):
     if summary.get("stopped"):
-        return 0
+        return 0 if summary.get("chunk") else 130  # chunk 0: stopped before anything was trained
     print(f"run folder: {out}")
     print(f"last 100 episodes: success {summary['last_success_mean']:.3f} +- {summary['last_success_std']:.3f}, "
           f"crash {summary['last_crash_mean']:.3f} +- {summary['last_crash_std']:.3f}; "
@@ -99,12 +101,21 @@ def main(argv=None):
     except (ValueError, TypeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # a signal before the trainer took SIGINT over (imports, assembly, export)
+        interrupted()
     except Exception as e:
         from rsprior_jax.rundir import TrainingError
         if isinstance(e, TrainingError):
             print(f"error: {e}", file=sys.stderr)
             return 1
         raise
+
+
+def interrupted():
+    """One line and exit status 130, without the interpreter's teardown (compiler threads may still run)."""
+    print("stopped by SIGINT.", file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    os._exit(130)
 
 
 if __name__ == "__main__":

@@ -54,12 +54,13 @@ def load(path: str) -> "Policy":
         with np.load(path, allow_pickle=False) as archive:
             arrays = {k: archive[k] for k in archive.files}
         config = json.loads(str(arrays.pop(CONFIG_ENTRY)))
-    except Exception as e:  # zip, npz, pickle and JSON errors alike mean "not a policy file"
-        raise ValueError(f"{path!r} is not a policy file (an .npz written by `python -m rsprior_jax export`): "
-                         f"{type(e).__name__}: {e}.") from None
-    if not isinstance(config, dict) or config.get("format") != FORMAT:
-        raise ValueError(f"{path!r} has format {config.get('format') if isinstance(config, dict) else None!r}; "
-                         f"this version reads {FORMAT!r}.")
+    except Exception:  # zip, npz, pickle and JSON errors alike mean "not a policy file"; their text would mislead
+        raise ValueError(f"{path!r} is not a policy file (an .npz written by `python -m rsprior_jax export`).") \
+            from None
+    if not isinstance(config, dict) or "format" not in config:
+        raise ValueError(f"{path!r} is not a policy file (an .npz written by `python -m rsprior_jax export`).")
+    if config["format"] != FORMAT:
+        raise ValueError(f"{path!r} has format {config['format']!r}; this version reads {FORMAT!r}.")
     params = {net: {} for net in NETS}
     for name, value in arrays.items():
         net, _, rest = name.partition("/")

@@ -44,6 +44,10 @@ class TrainingError(RuntimeError):
     """A run stopped for a reason the user must see (non-finite loss, bad folder...)."""
 
 
+class RunFolderError(ValueError):
+    """A run folder's file is missing or damaged: bad input, reported in one sentence (exit status 2)."""
+
+
 def atomic_write(path: str, text: str) -> None:
     """Write `text` to `path` through a temporary file, so that `path` is always whole."""
     tmp = f"{path}.tmp"
@@ -69,11 +73,19 @@ def read_rows(path: str, upto: int | None = None) -> list[list[str]]:
 
 
 def read_metric_rows(path: str, upto: int | None = None) -> list[list[str]]:
-    """``metrics.csv`` rows in today's ``METRIC_COLUMNS`` order (columns a folder predates: 'nan')."""
-    with open(path) as f:
-        rows = list(csv.DictReader(f))
-    rows = [[r.get(c) or "nan" for c in METRIC_COLUMNS] for r in rows]
-    return rows if upto is None else [r for r in rows if int(r[0]) <= upto]
+    """``metrics.csv`` rows in today's ``METRIC_COLUMNS`` order (columns a folder predates: 'nan').
+
+    A missing or unreadable file raises RunFolderError naming it."""
+    try:
+        with open(path) as f:
+            rows = list(csv.DictReader(f))
+        rows = [[r.get(c) or "nan" for c in METRIC_COLUMNS] for r in rows]
+        return rows if upto is None else [r for r in rows if int(r[0]) <= upto]
+    except FileNotFoundError:
+        raise RunFolderError(f"{path} is missing; the run folder is incomplete, so it cannot be resumed.") from None
+    except (OSError, UnicodeDecodeError, csv.Error, ValueError, TypeError):
+        raise RunFolderError(f"{path} is not a metrics file of a run (unreadable rows); the run folder is damaged.") \
+            from None
 
 
 # eval.json keys whose per-seed values get ``aggregates`` (``seed_aggregates``).
@@ -91,18 +103,49 @@ def seed_aggregates(summary: dict, keys=AGGREGATED) -> dict:
     return out
 
 
-def prepare_folder(out: str, resume: bool, overwrite: bool) -> None:
-    """Make `out` ready for a run, or refuse (TrainingError) before anything is written or deleted."""
+def is_run_folder(out: str) -> bool:
+    """Does `out` hold the ``config.json`` of a run (a JSON object with config, hypers and seed)?"""
+    try:
+        with open(os.path.join(out, "config.json")) as f:
+            payload = json.load(f)
+    except (OSError, ValueError):
+        return False
+    return isinstance(payload, dict) and {"config", "hypers", "seed"} <= set(payload)
+
+
+def check_folder(out: str, resume: bool, overwrite: bool) -> None:
+    """Refuse (TrainingError, one sentence) a folder that a run may not use; reads only, writes nothing.
+
+    A new run needs a folder that does not exist, is empty, or (with `overwrite`) is a run folder
+    (``is_run_folder``): nothing else is ever replaced. A resumed run needs a run folder.
+    """
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise TrainingError(f"{out!r} is a file, not a folder; give --out a folder path.")
     if resume:
         if not os.path.isfile(os.path.join(out, "config.json")):
             raise TrainingError(f"cannot resume {out!r}: it holds no config.json of a run.")
         return
-    if os.path.exists(out) and os.listdir(out):
+    if os.path.isdir(out) and os.listdir(out):
         if not overwrite:
             raise TrainingError(f"run folder {out!r} is not empty; pass --resume to continue it or --overwrite "
                                 "to replace it.")
+        if not is_run_folder(out):
+            raise TrainingError(f"folder {out!r} is not empty and holds no run (no readable config.json), so "
+                                "--overwrite leaves it alone; remove it yourself or choose another --out.")
+
+
+def prepare_folder(out: str, resume: bool, overwrite: bool) -> bool:
+    """Make `out` ready for a run (``check_folder`` first; with `overwrite`, the old run is deleted only now).
+
+    Returns whether this call created the folder (then a failed start may remove it).
+    """
+    check_folder(out, resume, overwrite)
+    if resume:
+        return False
+    if os.path.isdir(out) and os.listdir(out):  # a run folder, and overwrite: check_folder said so
         import shutil
         shutil.rmtree(out)
+    made = not os.path.exists(out)
     try:
         os.makedirs(out, exist_ok=True)
         probe = os.path.join(out, ".write_test")
@@ -110,6 +153,7 @@ def prepare_folder(out: str, resume: bool, overwrite: bool) -> None:
         os.remove(probe)
     except OSError as e:
         raise TrainingError(f"run folder {out!r} is not writable: {e.strerror}.") from None
+    return made
 
 
 def save_config(out: str, config: TrainConfig, hypers: dict, seed: int) -> None:
@@ -120,16 +164,56 @@ def save_config(out: str, config: TrainConfig, hypers: dict, seed: int) -> None:
 
 
 def load_config(out: str) -> tuple[TrainConfig, dict, int]:
-    """``config.json`` of run folder `out` -> (TrainConfig, hyperparameters {name: float}, seed)."""
-    with open(os.path.join(out, "config.json")) as f:
-        payload = json.load(f)
-    cfg = payload["config"]
-    cfg["env_overrides"] = tuple(tuple(kv) if not isinstance(kv[1], list) else (kv[0], tuple(map(tuple, kv[1])))
-                                 for kv in cfg["env_overrides"])
-    cfg["q_hidden"] = tuple(cfg["q_hidden"])
-    # A folder written before a hyperparameter existed ran with it off: today's default (every new one is off).
-    stored = {k: float(v) for k, v in checked_hypers(**payload["hypers"]).items()}
-    return TrainConfig(**cfg), stored, payload["seed"]
+    """``config.json`` of run folder `out` -> (TrainConfig, hyperparameters {name: float}, seed).
+
+    A missing, damaged or foreign file raises RunFolderError, one sentence naming it.
+    """
+    path = os.path.join(out, "config.json")
+    try:
+        with open(path) as f:
+            payload = json.load(f)
+    except FileNotFoundError:
+        raise RunFolderError(f"{path} does not exist, so {out!r} is not a run folder.") from None
+    except json.JSONDecodeError as e:
+        raise RunFolderError(f"{path} is not valid JSON ({e.msg}: line {e.lineno} column {e.colno}): it is damaged "
+                             "or truncated.") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise RunFolderError(f"{path} cannot be read ({getattr(e, 'strerror', None) or e}).") from None
+    if not isinstance(payload, dict) or not {"config", "hypers", "seed"} <= set(payload) \
+            or not isinstance(payload["config"], dict) or not isinstance(payload["hypers"], dict):
+        raise RunFolderError(f"{path} is not the config of a run: it needs the objects config and hypers and a seed.")
+    cfg = dict(payload["config"])
+    unknown = sorted(set(cfg) - {f.name for f in dataclasses.fields(TrainConfig)})
+    if unknown:
+        raise RunFolderError(f"{path} has unknown config field(s) {', '.join(unknown)}; it was not written by "
+                             "this version of rsprior_jax.")
+    try:
+        if "env_overrides" in cfg:
+            cfg["env_overrides"] = tuple(tuple(kv) if not isinstance(kv[1], list) else
+                                         (kv[0], tuple(map(tuple, kv[1]))) for kv in cfg["env_overrides"])
+        if "q_hidden" in cfg:
+            cfg["q_hidden"] = tuple(cfg["q_hidden"])
+        config = TrainConfig(**cfg).validate()
+        # A folder written before a hyperparameter existed ran with it off: today's default (every new one is off).
+        stored = {k: float(v) for k, v in checked_hypers(**payload["hypers"]).items()}
+        seed = payload["seed"]
+        if not isinstance(seed, int) or isinstance(seed, bool):
+            raise ValueError(f"seed {seed!r} is not an integer.")
+    except (TypeError, ValueError, IndexError) as e:
+        raise RunFolderError(f"{path} holds an invalid run config: {str(e).rstrip('.')}.") from None
+    return config, stored, seed
+
+
+def restore_checkpoint(manager, step: int, abstract, where: str):
+    """``manager.restore(step)`` into the shapes of `abstract`; a damaged or foreign checkpoint raises
+    RunFolderError naming it (`where`: its folder) instead of the checkpoint library's traceback."""
+    import orbax.checkpoint as ocp
+
+    try:
+        return manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    except Exception:  # tensorstore, orbax, JSON and shape errors alike: the checkpoint cannot be used
+        raise RunFolderError(f"checkpoint {os.path.join(where, str(step))} cannot be restored: it is damaged or "
+                             "truncated, or was written by another version.") from None
 
 
 def episode_log(runs) -> tuple[dict, np.ndarray]:
@@ -198,13 +282,16 @@ def load_run(out: str, step: int | None = None):
     import orbax.checkpoint as ocp
 
     if not os.path.isfile(os.path.join(out, "config.json")):
-        raise ValueError(f"{out!r} is not a run folder: it holds no config.json.")
+        raise RunFolderError(f"{out!r} is not a run folder: it holds no config.json.")
     config, hypers, seed = load_config(out)
     trainer = make_train(config)
     abstract = jax.eval_shape(trainer.init, *init_args(config, hypers, seed))
-    manager = ocp.CheckpointManager(os.path.abspath(os.path.join(out, "checkpoints")))
+    where = os.path.abspath(os.path.join(out, "checkpoints"))
+    if not os.path.isdir(where):
+        raise RunFolderError(f"run folder {out!r} holds no checkpoint yet.")
+    manager = ocp.CheckpointManager(where, options=ocp.CheckpointManagerOptions(create=False))
     step = manager.latest_step() if step is None else step
     if step is None:
-        raise ValueError(f"run folder {out!r} holds no checkpoint yet.")
-    runs = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        raise RunFolderError(f"run folder {out!r} holds no checkpoint yet.")
+    runs = restore_checkpoint(manager, step, abstract, where)
     return trainer, runs, config, hypers, seed

@@ -1,4 +1,4 @@
-"""The command line as a user runs it (subprocesses)."""
+"""The command line as a user runs it (subprocesses, in a temporary working folder: no runs/ left behind)."""
 
 import os
 import subprocess
@@ -6,24 +6,23 @@ import sys
 
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _cli(*args, timeout=600):
+def _cli(*args, cwd, timeout=600):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.run([sys.executable, "-m", "rsprior_jax", *args], cwd=ROOT, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "rsprior_jax", *args], cwd=cwd, capture_output=True,
                           text=True, timeout=timeout, env=env)
 
 
 def test_train_tiny_writes_run_folder(tmp_path):
     out = tmp_path / "run"
     r = _cli("train", "--env", "env3", "--preset", "tiny", "--episodes", "6", "--seeds", "1", "--out", str(out),
-             "--no-progress", "--set", "random_episodes=2", "state_update_every=2")
+             "--no-progress", "--set", "random_episodes=2", "state_update_every=2", cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "greedy eval" in r.stdout
     for name in ("config.json", "metrics.csv", "episodes.csv", "eval.json", "curves.png"):
         assert (out / name).exists()
-    again = _cli("train", "--env", "env3", "--preset", "tiny", "--out", str(out), "--no-progress")
+    again = _cli("train", "--env", "env3", "--preset", "tiny", "--out", str(out), "--no-progress", cwd=tmp_path)
     assert again.returncode == 1
     assert "not empty" in again.stderr and "Traceback" not in again.stderr
 
@@ -40,20 +39,22 @@ def test_train_tiny_writes_run_folder(tmp_path):
     (("train", "--preset", "tiny", "--set", "batch_size=100000"), "replay capacity"),
     (("train", "--preset", "tiny", "--set", "num_envs=0"), "num_envs=0"),
 ])
-def test_bad_input_is_one_sentence(args, needle):
-    r = _cli(*args, timeout=120)
+def test_bad_input_is_one_sentence(args, needle, tmp_path):
+    r = _cli(*args, cwd=tmp_path, timeout=120)
     assert r.returncode == 2, r.stderr[-2000:]
     assert needle in r.stderr
     assert "Traceback" not in r.stderr
+    assert os.listdir(tmp_path) == []  # no runs/ folder
 
 
-def test_unknown_option_exits_nonzero():
-    r = _cli("train", "--frobnicate", timeout=60)
+def test_unknown_option_exits_nonzero(tmp_path):
+    r = _cli("train", "--frobnicate", cwd=tmp_path, timeout=60)
     assert r.returncode == 2 and "unrecognized arguments" in r.stderr
 
 
 def test_malformed_arena_on_the_cli(tmp_path):
     bad = tmp_path / "broken.xml"
     bad.write_text("<mujoco><worldbody><geom type='box'</worldbody></mujoco>")
-    r = _cli("train", "--env", str(bad), "--preset", "tiny", timeout=120)
+    r = _cli("train", "--env", str(bad), "--preset", "tiny", cwd=tmp_path, timeout=120)
     assert r.returncode == 2 and str(bad) in r.stderr and "Traceback" not in r.stderr
+    assert os.listdir(tmp_path) == ["broken.xml"]

@@ -4,14 +4,17 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
+import jax
+import numpy as np
 import pytest
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers import runner
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CACHE = os.environ.get("RSPRIOR_JAX_TEST_CACHE", os.path.join(tempfile.gettempdir(), "rsprior_jax_test_xla"))
 
 
 def test_non_finite_loss_stops_with_a_clear_message(tmp_path):
@@ -34,28 +37,51 @@ def test_resume_needs_a_run(tmp_path):
         runner.train(None, None, str(tmp_path), resume=True, progress=False)
 
 
-def test_sigint_saves_a_checkpoint_and_resume_continues(tmp_path):
-    out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "rsprior_jax", "train", "--preset", "tiny", "--episodes", "400", "--seeds", "1",
-           "--out", str(out), "--no-progress", "--set", "chunk_steps=10"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def _final_state(out):
+    """The leaves of the run's last checkpoint (the whole training state: parameters, optimisers, replay, env)."""
+    import orbax.checkpoint as ocp
+
+    step = max(int(d) for d in os.listdir(out / "checkpoints") if d.isdigit())
+    tree = ocp.StandardCheckpointer().restore(os.path.abspath(out / "checkpoints" / str(step) / "default"))
+    return step, jax.tree_util.tree_leaves_with_path(tree)
+
+
+def test_a_run_stopped_by_sigint_and_resumed_equals_an_uninterrupted_one(tmp_path):
+    """A real SIGINT mid-run (a subprocess), then ``--resume``: metrics.csv, episodes.csv,
+    eval.json and the final parameters are bit-identical to a run that was never stopped."""
+    args = ["--preset", "tiny", "--seeds", "1", "--no-progress", "--set", "chunk_steps=5"]
+    env = dict(os.environ, PYTHONUNBUFFERED="1", RSPRIOR_JAX_CACHE=CACHE)
+    cli = [sys.executable, "-m", "rsprior_jax", "train"]
+    whole, out = tmp_path / "whole", tmp_path / "stopped"
+    start = lambda folder: subprocess.Popen(cli + args + ["--out", str(folder)], cwd=tmp_path, stdout=subprocess.PIPE,
+                                            stderr=subprocess.PIPE, text=True, env=env)
+    reference, proc = start(whole), start(out)  # side by side: the start-up costs overlap
     deadline = time.time() + 300
     while not (out / "metrics.csv").exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.5)
+        time.sleep(0.02)
     assert (out / "metrics.csv").exists(), proc.communicate()[1][-2000:]
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr[-2000:]
-    assert "--resume" in stdout
-    steps = [d for d in os.listdir(out / "checkpoints") if d.isdigit()]
-    assert steps, "no checkpoint written on SIGINT"
-    done = max(int(s) for s in steps)
-    r = subprocess.run([sys.executable, "-m", "rsprior_jax", "train", "--resume", str(out), "--no-progress",
-                        "--max-chunks", str(done + 1)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert "(signal 2); continue with --resume" in stdout and "Traceback" not in stderr
+    done = max(int(d) for d in os.listdir(out / "checkpoints") if d.isdigit())
+    assert not (out / "eval.json").exists()
+    _, stderr = reference.communicate(timeout=600)
+    assert reference.returncode == 0, stderr[-2000:]
+    total = len((whole / "metrics.csv").read_text().splitlines()) - 1
+    assert 1 <= done < total, (done, total)  # stopped mid-run, checkpointed where it stopped
+
+    r = subprocess.run(cli + ["--resume", str(out), "--no-progress"], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-2000:]
     assert f"resumed {out} at chunk {done}" in r.stdout
-    rows = (out / "metrics.csv").read_text().strip().splitlines()
-    assert len(rows) - 1 == done + 1
+    for name in ("metrics.csv", "episodes.csv", "eval.json"):
+        assert (out / name).read_text() == (whole / name).read_text(), name
+    (step, resumed), (step_whole, uninterrupted) = _final_state(out), _final_state(whole)
+    assert step == step_whole == total
+    assert [p for p, _ in resumed] == [p for p, _ in uninterrupted]
+    for (path, a), (_, b) in zip(resumed, uninterrupted):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=jax.tree_util.keystr(path))
 
 
 def test_checkpoint_on_every_chunk_and_rerun_of_a_finished_run(tmp_path):

@@ -147,6 +147,9 @@ def main(argv=None) -> int:
     except (ValueError, TypeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        from rsprior_jax.__main__ import interrupted
+        interrupted()
     rob, roll = r["robustness"], r["rollout"]
     print(f"analysis: {r['out']}")
     print(f"PCA components (seed {r['seed_index']}): {r['n_components']} of {r['state_dim']}; "

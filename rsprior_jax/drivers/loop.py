@@ -6,6 +6,7 @@ and the benchmark all run their chunks through ``run_chunks``.
 from __future__ import annotations
 
 import dataclasses
+import os
 import signal
 import time
 from typing import Callable
@@ -18,14 +19,20 @@ class StopSignals:
     """SIGINT/SIGTERM become a stop request while installed (``with StopSignals() as stop:``).
 
     ``stop.signal`` is the first signal's number (None before one came); ``stop()`` is whether
-    one came. Leaving the block puts the earlier handlers back.
+    one came. A second signal (``force``) ends the process at once, with one line and status
+    128 + its number: the way out of a long compile that the first one waits for. Leaving the
+    block puts the earlier handlers back.
     """
 
-    def __init__(self):
+    def __init__(self, force: bool = True):
         self.signal = None
+        self.force = force
         self._handlers = {}
 
     def _on_signal(self, signum, _frame):
+        if self.signal is not None and self.force:
+            os.write(2, f"second stop signal ({signum}): exiting at once, without a checkpoint\n".encode())
+            os._exit(128 + signum)  # no interpreter teardown while compiler threads run
         self.signal = self.signal or signum
 
     def __enter__(self):

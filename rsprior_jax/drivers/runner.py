@@ -16,7 +16,8 @@ import numpy as np
 
 from rsprior_jax import config as C
 from rsprior_jax import rundir
-from rsprior_jax.drivers.loop import budget_reached, run_chunks
+from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
+from rsprior_jax.drivers.memory import check_fits
 from rsprior_jax.rundir import LOSS_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, TrainingError, atomic_write, csv_text
 from rsprior_jax.train import DIAGNOSTICS, PRIOR_TERMS, chunk_limit, init_args, make_train
 
@@ -59,34 +60,95 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
           max_chunks: int | None = None, log=print, keep_checkpoints: int = 2, should_stop=None) -> dict:
     """Train ``config.num_seeds`` runs into folder `out`; returns the final summary.
 
+    Everything is checked before the folder is touched: the folder (``rundir.check_folder``),
+    the arena and config (``make_train``), the device memory of the state (``memory.check_fits``)
+    and, to resume, the folder's files; bad input raises ValueError, a refused folder
+    TrainingError. ``overwrite`` deletes a run folder only after those checks, and a start that
+    fails or is stopped before the first chunk removes what it made.
+
+    SIGINT/SIGTERM are a stop request from the start (compiling included): after the chunk in
+    flight the runs are checkpointed and this returns ``{"stopped": True, ...}``; before the first
+    chunk nothing is trained and it returns at once. A second signal exits the process at once.
     ``max_chunks`` stops early (after saving a checkpoint), as an interruption would; so does
     ``should_stop()`` returning True after a chunk (a caller's own stop request, e.g. a signal
     that came before this function took over SIGINT/SIGTERM).
     ``keep_checkpoints`` is how many checkpoints stay on disk (each holds the replay).
     """
+    with StopSignals() as stop:
+        return _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_every_s, max_chunks, log,
+                      keep_checkpoints, should_stop, stop)
+
+
+def _start(config, hypers, out, seed, resume, overwrite, stop, log):
+    """Check everything, then make the folder and the runs -> (config, hypers, seed, trainer, runs, rows, timing,
+    start), or None if a stop came first. Nothing is written or deleted before every check has passed."""
+    import orbax.checkpoint as ocp
+
+    rundir.check_folder(out, resume, overwrite)
+    if resume:
+        config, hypers, seed = rundir.load_config(out)
+    trainer = make_train(config)  # the arena (path, MJCF, sites) and the env options are checked here
+    check_fits(trainer)
+    ckpt_dir = os.path.abspath(os.path.join(out, "checkpoints"))
+    rows, timing, start = [], [], 0
+    reader = None
+    if resume and os.path.isdir(ckpt_dir):
+        reader = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(create=False))
+        start = reader.latest_step() or 0
+    if start:
+        metrics_csv, timing_csv = os.path.join(out, "metrics.csv"), os.path.join(out, "timing.csv")
+        rows = rundir.read_metric_rows(metrics_csv, upto=start)
+        timing = rundir.read_rows(timing_csv, upto=start) if os.path.isfile(timing_csv) else []
+    if stop():
+        log(f"stopped before training began (signal {stop.signal}); nothing was written.")
+        return None
+    made = None if resume else rundir.prepare_folder(out, False, overwrite)
+
+    def undo():  # a new run's folder as it was before: absent, or empty
+        if made is not None:
+            import shutil
+            shutil.rmtree(out, ignore_errors=True)
+            if not made:
+                os.makedirs(out, exist_ok=True)
+
+    try:
+        if not resume:
+            rundir.save_config(out, config, hypers, seed)
+        runs = trainer.init(*init_args(config, hypers, seed))
+        if start:
+            abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, runs)
+            runs = rundir.restore_checkpoint(reader, start, abstract, ckpt_dir)
+    except BaseException:
+        undo()
+        raise
+    if stop():
+        undo()
+        log(f"stopped before training began (signal {stop.signal}); "
+            + ("the folder is as it was." if resume else "nothing was trained and the folder is removed."))
+        return None
+    if start:
+        log(f"resumed {out} at chunk {start} ({int(np.asarray(runs.episodes).min())} episodes)")
+    return config, hypers, seed, trainer, runs, rows, timing, start
+
+
+def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_every_s, max_chunks, log,
+           keep_checkpoints, should_stop, stop):
     import orbax.checkpoint as ocp
     from tensorboardX import SummaryWriter
     from tqdm import tqdm
 
-    rundir.prepare_folder(out, resume, overwrite)
-    if resume:
-        config, hypers, seed = rundir.load_config(out)
-    else:
-        rundir.save_config(out, config, hypers, seed)
-    trainer = make_train(config)
-    runs = trainer.init(*init_args(config, hypers, seed))
+    started = _start(config, hypers, out, seed, resume, overwrite, stop, log)
+    if started is None:
+        return {"stopped": True, "chunk": 0}
+    config, hypers, seed, trainer, runs, rows, timing, start = started
     ckpt_dir = os.path.abspath(os.path.join(out, "checkpoints"))
     manager = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(max_to_keep=keep_checkpoints,
                                                                                     create=True))
     metrics_csv, timing_csv = os.path.join(out, "metrics.csv"), os.path.join(out, "timing.csv")
-    rows, timing, start = [], [], 0
-    if resume and manager.latest_step() is not None:
-        start = manager.latest_step()
-        abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, runs)
-        runs = manager.restore(start, args=ocp.args.StandardRestore(abstract))
-        rows = rundir.read_metric_rows(metrics_csv, upto=start)
-        timing = rundir.read_rows(timing_csv, upto=start) if os.path.isfile(timing_csv) else []
-        log(f"resumed {out} at chunk {start} ({int(np.asarray(runs.episodes).min())} episodes)")
+
+    def requested():  # the caller's stop request (always asked) or a signal
+        asked = bool(should_stop()) if should_stop is not None else False
+        return asked or stop()
 
     steps_per_chunk = config.chunk_steps * config.num_envs * config.num_seeds
     writer = SummaryWriter(os.path.join(out, "tb"))
@@ -121,10 +183,10 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
         bar.refresh()
 
     try:
-        result = run_chunks(trainer.chunk, runs, on_chunk, should_stop, done=budget_reached(config.episodes),
+        result = run_chunks(trainer.chunk, runs, on_chunk, requested, done=budget_reached(config.episodes),
                             limit=chunk_limit(config, trainer.env.config.max_steps), start=start,
                             max_chunks=max_chunks, checkpoint=save,
-                            checkpoint_every_s=checkpoint_every_s)
+                            checkpoint_every_s=checkpoint_every_s, signals=False)  # ``stop`` has them
     finally:
         bar.close()
         writer.close()
@@ -134,7 +196,8 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
     episodes_csv = csv_text(rundir.EPISODE_COLUMNS, rundir.episodes_table(log_arrays, n))
     atomic_write(os.path.join(out, "episodes.csv"), episodes_csv)
     if result.stopped is not None:
-        why = {"max_chunks": "chunk limit", "request": "stop request"}.get(result.stopped, f"signal {result.stopped}")
+        why = "chunk limit" if result.stopped == "max_chunks" else \
+            f"signal {stop.signal}" if stop.signal is not None else "stop request"
         log(f"stopped at chunk {chunk} ({why}); continue with --resume {out}")
         return {"stopped": True, "chunk": chunk}
     save(chunk, runs)

@@ -58,12 +58,12 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
+from rsprior_jax.drivers.memory import MEMORY_FACTOR, device_budget_bytes, state_bytes
 from rsprior_jax.drivers.sweep_report import CURVE_WINDOW, WINDOW, write_report
 from rsprior_jax.rundir import TrainingError, atomic_write, summarize_log
 from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, chunk_limit, make_train
@@ -90,6 +90,10 @@ def parse_grid(text: str | list[str]) -> dict[str, list[float]]:
             x = C.parse_value("grid value", name, v, 0.0)
             if not math.isfinite(x) or x < 0:
                 raise ValueError(f"grid value {name}={v} is invalid; values must be finite numbers >= 0.")
+            same = [u for u in vals if np.float32(u) == np.float32(x)]  # compared as the float32 the runs get
+            if same:
+                raise ValueError(f"grid axis {name!r} repeats the value {same[0]:g} ({values}); two points would "
+                                 "train the same runs: give each value once.")
             vals.append(x)
         C.hypers(**{name: max(vals)})  # range checks (eps, gamma in [0, 1])
         grid[name] = vals
@@ -163,32 +167,9 @@ def parse_points(items, base: dict | None = None) -> list[tuple[str, dict[str, f
     return points
 
 
-def _tree_bytes(tree) -> int:
-    return sum(int(np.prod(x.shape)) * x.dtype.itemsize for x in jax.tree_util.tree_leaves(tree))
-
-
 def bytes_per_run(config: C.TrainConfig) -> int:
     """Exact size of one run's training state (replay, nets, optimisers, env, log), no compile."""
-    trainer = make_train(config.replace(num_seeds=1))
-    hyp = {k: jax.ShapeDtypeStruct((1,), jnp.float32) for k in C.DEFAULT_HYPERS}
-    keys = jax.ShapeDtypeStruct((1, 2), jnp.uint32)
-    return _tree_bytes(jax.eval_shape(trainer.init, keys, hyp))
-
-
-def device_budget_bytes() -> int:
-    """Memory one device may give the sweep: its allocator limit, or a quarter of host RAM on CPU."""
-    stats = jax.local_devices()[0].memory_stats() or {}
-    if "bytes_limit" in stats:
-        return int(stats["bytes_limit"] - stats.get("bytes_in_use", 0))
-    ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    return ram // 4 // max(1, jax.local_device_count())
-
-
-# The live set of a chunk in copies of the state: the donated input and its output share
-# buffers; the replay gathers, the State-Net update's batch and the scan carries add
-# temporaries. XLA's memory analysis of the default preset's chunk on the CPU gives 1.075
-# (578 MiB of state per run, 42 MiB of temporaries); 1.5 leaves room for other backends.
-MEMORY_FACTOR = 1.5
+    return state_bytes(make_train(config.replace(num_seeds=1)), 1)
 
 
 def auto_chunk_size(config, total_runs, n_devices, budget=None) -> int:
@@ -334,6 +315,10 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
     lead = jax.process_index() == 0
     total = sweep.num_runs
     manifest_path = os.path.join(out, "sweep.json")
+    from rsprior_jax.envs import make
+    make(sweep.config.env, **dict(sweep.config.env_overrides))  # the arena's MJCF checked before the folder is touched
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise TrainingError(f"{out!r} is a file, not a folder; give --out a folder path.")
     if os.path.isfile(manifest_path) and not overwrite:
         with open(manifest_path) as f:
             old = json.load(f)
@@ -345,9 +330,9 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                                 "config); use another --out or pass --overwrite.")
     else:
         if os.path.exists(out) and os.listdir(out):
-            if not overwrite:
-                raise TrainingError(f"sweep folder {out!r} is not empty and holds no sweep; "
-                                    "pass --overwrite to replace it.")
+            if not overwrite or not os.path.isfile(manifest_path):  # --overwrite replaces a sweep, nothing else
+                raise TrainingError(f"sweep folder {out!r} is not empty and holds no sweep (no sweep.json); "
+                                    "remove it yourself or choose another --out.")
             if lead:
                 import shutil
                 shutil.rmtree(out)
