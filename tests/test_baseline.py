@@ -2,7 +2,6 @@
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import pytest
 
@@ -20,31 +19,19 @@ def _poses(spec, n, seed=0):
     return np.concatenate([xy, rng.uniform(-np.pi, np.pi, (n, 1))], -1).astype(np.float32)
 
 
-def _fixed_normal(scene):
-    """``RayScene.normal`` with the geom types compared as ints (see test_jax_box_normals)."""
-    box, sphere = int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_SPHERE)
-
-    def normal(geom, point, dirs):
-        rot = scene.geom_mat[geom]
-        local = jnp.einsum("rji,rj->ri", rot, point - scene.geom_pos[geom])
-        face = jnp.argmax(jnp.abs(local) / scene.geom_size[geom], axis=-1)
-        box_n = jax.nn.one_hot(face, 3) * jnp.sign(jnp.take_along_axis(local, face[:, None], -1))
-        t = scene.geom_type[geom][:, None]
-        n_local = jnp.where(t == box, box_n, jnp.where(t == sphere, local, jnp.array([0.0, 0.0, 1.0])))
-        n = jnp.einsum("rij,rj->ri", rot, n_local)
-        n = n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
-        return jnp.where(jnp.sum(n * dirs, -1, keepdims=True) > 0, -n, n)
-    return normal
-
-
-def _jax_box_normals_ok(env):
-    """Does the JAX scene give a wall's face normal (not +-z) for a point on its face?"""
+@pytest.mark.parametrize("name", ENVS)
+def test_jax_box_normals_are_face_normals(name):
+    """The shipped ``RayScene.normal`` gives a wall's face normal (not +-z) at a point on the face."""
+    env = envs.make(name)
     spec, model = env.spec, env.spec.model
-    g = next(i for i in range(model.ngeom) if model.geom_group[i] == 0 and model.geom_bodyid[i] != spec.robot_body)
-    pos, mat, size = (np.asarray(a[g]) for a in (env.scene.geom_pos, env.scene.geom_mat, env.scene.geom_size))
-    point = pos + mat @ np.array([size[0], 0.0, 0.0])  # centre of its +x face
-    n = env.scene.normal(jnp.array([g]), jnp.asarray(point[None]), jnp.asarray(-mat[:, 0][None]))
-    return bool(np.allclose(np.asarray(n[0]), mat[:, 0], atol=1e-5))
+    walls = [i for i in range(model.ngeom) if model.geom_group[i] == 0 and model.geom_bodyid[i] != spec.robot_body]
+    assert walls
+    for g in walls:
+        pos, mat, size = (np.asarray(a[g]) for a in (env.scene.geom_pos, env.scene.geom_mat, env.scene.geom_size))
+        for axis in range(2):  # the +x and +y faces' centres, seen from outside
+            point = pos + mat @ (np.eye(3)[axis] * size[axis])
+            n = env.scene.normal(jnp.array([g]), jnp.asarray(point[None]), jnp.asarray(-mat[:, axis][None]))
+            np.testing.assert_allclose(np.asarray(n[0]), mat[:, axis], atol=1e-5)
 
 
 def _compare_camera(env, seq, poses):
@@ -70,18 +57,9 @@ def test_lidar_matches_jax(name):
 
 @pytest.mark.parametrize("name", ENVS)
 def test_camera_matches_jax(name):
+    """The shipped env's camera (its own ``RayScene.normal``) against the sequential baseline's."""
     env, seq = envs.make(name), SequentialNavEnv(name)
-    if not _jax_box_normals_ok(env):
-        pytest.xfail("sensors.RayScene.normal: `t == mujoco.mjtGeom.mjGEOM_BOX` on a jax array is the Python "
-                     "bool False, so every box gets the +-z normal; the baseline shades walls correctly.")
-    _compare_camera(env, seq, _poses(env.spec, 3))
-
-
-@pytest.mark.parametrize("name", ENVS)
-def test_camera_matches_jax_with_int_geom_types(name):
-    env, seq = envs.make(name), SequentialNavEnv(name)
-    env.scene.normal = _fixed_normal(env.scene)
-    _compare_camera(env, seq, _poses(env.spec, 3, seed=1))
+    _compare_camera(env, seq, np.concatenate([_poses(env.spec, 3), _poses(env.spec, 3, seed=1)]))
 
 
 def test_physics_matches_mjx_backend():

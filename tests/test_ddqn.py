@@ -160,10 +160,7 @@ def test_linear_epsilon_schedule():
 
 
 def test_matches_rlax_double_q_learning():
-    try:
-        import rlax
-    except Exception as exc:  # rlax's deps (distrax/tfp) may not import on this jax.
-        pytest.skip(f"rlax unavailable: {exc!r}")
+    import rlax  # the `test` extra installs it: a missing reference fails here, it is never skipped
     q_online, q_target, reward, terminated = _random_batch(11, batch=16)
     rng = np.random.default_rng(11)
     q_tm1 = rng.normal(size=q_online.shape).astype(np.float32)
@@ -176,3 +173,34 @@ def test_matches_rlax_double_q_learning():
     rlax_td = jax.vmap(rlax.double_q_learning)(q_tm1, a_tm1, reward, discount, q_target, q_online)
     # rlax reports target - q; ours is q - target.
     np.testing.assert_allclose(np.asarray(td), -np.asarray(rlax_td), rtol=1e-5, atol=1e-5)
+
+
+def test_trainer_bootstraps_through_truncation(monkeypatch):
+    """The trainer hands the DDQN target ``terminated``, not ``terminated | truncated``: with a replay
+    of truncated, non-terminal transitions every target bootstraps from s'."""
+    from rsprior_jax import config as C
+    from rsprior_jax.train import init_args, make_train
+
+    seen = []
+    real = ddqn.double_q_target
+
+    def spy(q_online, q_target, reward, terminated, gamma):
+        jax.debug.callback(lambda t: seen.append(np.asarray(t)), terminated)
+        return real(q_online, q_target, reward, terminated, gamma)
+
+    monkeypatch.setattr(ddqn, "double_q_target", spy)  # train.py calls it as ddqn.double_q_target
+    cfg = C.preset("tiny", num_seeds=1, chunk_steps=1, updates_per_step=2, representation="true_pose")  # small compile
+    trainer = make_train(cfg)
+    runs = trainer.init(*init_args(cfg, C.hypers(), 0))
+    data = dict(runs.replay.data, truncated=jnp.ones_like(runs.replay.data["truncated"]),
+                terminated=jnp.zeros_like(runs.replay.data["terminated"]))
+    full = jnp.full_like(runs.replay.count, cfg.buffer_capacity)
+    runs = runs.replace(replay=runs.replay.replace(data=data, count=full))
+    runs, metrics = trainer.chunk(runs)
+    jax.block_until_ready(metrics)
+    assert len(seen) == cfg.updates_per_step and all(t.shape[-1] == cfg.batch_size for t in seen)
+    # The one fresh step written into the replay (num_envs of its transitions) is the only one that could be
+    # terminal; a trainer that folded truncation in would see every sampled flag set.
+    sampled = np.concatenate([t.ravel() for t in seen])
+    assert sampled.sum() <= cfg.num_envs * cfg.updates_per_step, sampled.sum()
+    assert float(metrics["td_updates"].sum()) == cfg.updates_per_step
