@@ -229,6 +229,7 @@ def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | 
         res["refresh"] = _timed(trainer.refresh_features, first[0], first[2], repeats=repeats)
     res["at_once_over_in_turn"] = res["at_once"]["median_s"] / res["in_turn"]["median_s"]
     res["device"] = device_info()
+    del trained, runs, args, first  # the replays of R runs: free them before the trainings below
     res["modes"] = bench_state_update_modes(config, seed=seed, repeats=min(repeats, 3), episodes=episodes)
     base = res["modes"]["map"]["amortised_env_steps_per_s"]["median"]
     for m in res["modes"].values():
