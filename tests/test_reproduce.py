@@ -11,6 +11,7 @@ import time
 
 import pytest
 
+from rsprior_jax import stats
 from rsprior_jax.drivers import experiments as X
 from rsprior_jax.drivers import reproduce
 
@@ -44,6 +45,24 @@ def test_tiny_reproduction_writes_the_report_and_skips_done_runs(tmp_path, capsy
     assert a["n_components"] >= 1 and 0 <= a["gtc_mean"] <= 1 and a["knn_mse"] >= 0
     assert (out / "analysis" / "priors_reward" / "pca.json").is_file()
     assert json.loads((out / "configs" / "priors_action.json").read_text())["config"]["prior_kind"] == "action"
+    # The claims table of the studies run (rule above it), the others listed as not tested.
+    assert "## Claims" in report and stats.VERDICT_RULE_MD.splitlines()[0] in report
+    assert "| claim | quantity | measured [95% CI] | P(a beats b) [95% CI] | rule | seeds | verdict |" in report
+    tested = [c for c in X.CLAIMS if c["study"] in ("priors", "robustness")]
+    assert [r["claim"] for r in summary["claims"]] == [c["claim"] for c in tested]
+    assert all(r["verdict"] in stats.VERDICTS and r["n_a"] <= 2 for r in summary["claims"])  # NaN seeds left out
+    assert "Not tested here" in report and "End-to-end RL does not converge" in report
+    # Aggregates with intervals are stats.summarize_seeds of the per-seed values kept beside them.
+    for name, agg in summary["aggregates"].items():
+        for field in ("last_success", "last_crash", "eval_success", "eval_crash"):
+            want = stats.summarize_seeds(summary["results"][name][field])
+            assert agg[field]["per_seed"] == summary["results"][name][field]
+            assert agg[field]["mean"] == pytest.approx(want["mean"]) and agg[field]["iqm"] == pytest.approx(want["iqm"])
+            assert agg[field]["mean_ci"] == pytest.approx(list(want["mean_ci"]))
+    assert "probe_set.n_components" in summary["aggregates"]["priors_reward"]
+    seeds_used = summary["seeds_used"]
+    assert seeds_used["base_seed"] == 0 and seeds_used["per_experiment"]["priors_action"] == [0, 1]
+    assert "base seed 0" in report and "probe set" in report and "own rollouts" in report
 
     capsys.readouterr()
     assert reproduce.main(args + ["--drop-checkpoints"]) == 0

@@ -1,17 +1,22 @@
 """Every study of the paper's experiments in one command, with a Markdown report.
 
-    python -m rsprior_jax.reproduce [--preset tiny] [--seeds 3] [--studies modalities,priors,...] [--jobs 6]
+    python -m rsprior_jax.reproduce [--preset tiny] [--seeds 10] [--studies modalities,priors,...] [--jobs 6]
 
 Each experiment of ``experiments.EXPERIMENTS`` the chosen studies need (``experiments.STUDIES``) is one
-run folder under ``--runs-dir`` trained with all its seeds at once (``runner.train``); runs
+run folder under ``--runs-dir`` trained with all its seeds at once (``runner.train``: the preset's
+``num_seeds``, 10 for the default preset and 2 for tiny, or ``--seeds``; run i of N starts from
+``jax.random.split(PRNGKey(--seed), N)[i]``, recorded in ``summary.json``); runs
 with the same config and hyperparameters (``state_dim_5`` and ``priors_reward``) are trained
 once. A finished run (``eval.json`` present) is skipped on a rerun and an interrupted one is
 resumed from its last checkpoint (written every 120 s and on SIGINT/SIGTERM). The analysis
-(``drivers.analyze.analyze_run``: PCA, correlations, t-SNE, GTC, KNN-MSE, lights-off
-robustness) runs on the runs whose representation the studies examine, the transfer study
+(``drivers.analyze.analyze_run``: PCA, correlations, t-SNE, GTC, KNN-MSE, ridge-probe R^2 of every
+seed on its own greedy rollouts and on the arena's fixed probe set, lights-off robustness) runs
+on the runs whose representation the studies examine, the transfer study
 exports a run and checks the exported policy against the trainer's greedy actions, and
 ``--out`` (default ``reports/``) receives ``REPORT.md``, ``summary.json``, the figures and
-each experiment's config (``reproduce_report``).
+each experiment's config (``reproduce_report``): every result as mean and IQM over seeds with
+95% stratified-bootstrap intervals beside the per-seed values, and the claims table
+(``experiments.CLAIMS`` judged by ``drivers.claims``).
 
 ``--jobs N`` trains and analyses N experiments at a time, each in a worker process of its own
 (``run_experiment``): on one GPU the latency-bound runs overlap their compiles, host work
