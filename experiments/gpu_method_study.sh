@@ -34,8 +34,11 @@ for s in beams40 camera_only rmsnorm_fusion paper; do
   sweep "select_$s" 1000 "$SEL" --chunk-size "$SEL" ${STATIC[$s]} --point default & pids+=($!)
 done
 sweep report_current_default 2000 "$REP" --chunk-size "$REP" --point default &
-sweep report_autoencoder 2000 "$REP" --chunk-size "$REP" --set representation=autoencoder --point default &
+MEM=$(nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits | head -n 1)
+autoencoder() { sweep report_autoencoder 2000 "$REP" --chunk-size "$REP" --set representation=autoencoder --point default; }
+if [ "${MEM:-0}" -gt 100000 ]; then autoencoder & fi  # ~0.65 GB a run: on a smaller card it waits for the selection
 wait "${pids[@]}"
+if [ "${MEM:-0}" -le 100000 ]; then autoencoder & fi
 choice=$(python "$HERE/method_study_report.py" choose "$OUT"/select_* --baseline select_dynamic --choose)
 echo "chosen on the selection seeds: $choice"
 folder=${choice%%|*}; rest=${choice#*|}; point=${rest%%|*}; kv=${rest#*|}
