@@ -57,11 +57,13 @@ if _MJX_WARP not in _sys.modules and not any(isinstance(f, _QuietMjxWarp) for f 
 
 
 def enable_compile_cache():
-    """Use JAX's persistent compilation cache ($RSPRIOR_JAX_CACHE, default ~/.cache/rsprior_jax/xla)."""
+    """Use JAX's persistent compilation cache ($RSPRIOR_JAX_CACHE, default ~/.cache/rsprior_jax/xla) for
+    programs that take at least 1 s to compile ($JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS, if set, instead)."""
     import os
 
     import jax
 
     cache = os.environ.get("RSPRIOR_JAX_CACHE", os.path.expanduser("~/.cache/rsprior_jax/xla"))
     jax.config.update("jax_compilation_cache_dir", cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:  # JAX has read it; the user's choice stands
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)

@@ -23,10 +23,12 @@ from rsprior_jax import policy
 from rsprior_jax.drivers import runner, sweep
 
 CACHE = os.environ.get("RSPRIOR_JAX_TEST_CACHE", os.path.join(tempfile.gettempdir(), "rsprior_jax_test_xla"))
+# Every program cached, the many small ones of the probe set included: a command then starts in seconds.
+FAST_START = {"JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
 
 
 def _cli(*args, cwd, module="rsprior_jax", timeout=300):
-    env = dict(os.environ, PYTHONUNBUFFERED="1", RSPRIOR_JAX_CACHE=CACHE)
+    env = dict(os.environ, PYTHONUNBUFFERED="1", RSPRIOR_JAX_CACHE=CACHE, **FAST_START)
     return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, capture_output=True, text=True,
                           timeout=timeout, env=env)
 

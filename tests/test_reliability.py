@@ -50,7 +50,9 @@ def test_a_run_stopped_by_sigint_and_resumed_equals_an_uninterrupted_one(tmp_pat
     """A real SIGINT mid-run (a subprocess), then ``--resume``: metrics.csv, episodes.csv,
     eval.json and the final parameters are bit-identical to a run that was never stopped."""
     args = ["--preset", "tiny", "--seeds", "1", "--no-progress", "--set", "chunk_steps=5"]
-    env = dict(os.environ, PYTHONUNBUFFERED="1", RSPRIOR_JAX_CACHE=CACHE)
+    # Every program cached (the probe set's many small ones too): each command starts in seconds.
+    env = dict(os.environ, PYTHONUNBUFFERED="1", RSPRIOR_JAX_CACHE=CACHE,
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     cli = [sys.executable, "-m", "rsprior_jax", "train"]
     whole, out = tmp_path / "whole", tmp_path / "stopped"
     start = lambda folder: subprocess.Popen(cli + args + ["--out", str(folder)], cwd=tmp_path, stdout=subprocess.PIPE,
