@@ -11,3 +11,6 @@ if __name__ == "__main__":
     except ValueError as e:  # bad input: one sentence, exit status 2, as every command
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+    except KeyboardInterrupt:
+        from rsprior_jax.__main__ import interrupted
+        interrupted()

@@ -521,6 +521,9 @@ def main(argv=None):
     except TrainingError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # a signal before the chunk loop took SIGINT over (assembly, memory estimate)
+        from rsprior_jax.__main__ import interrupted
+        interrupted()
 
 
 if __name__ == "__main__":
