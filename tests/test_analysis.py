@@ -169,12 +169,13 @@ def test_probe_set_is_the_same_for_every_run_and_seed_of_an_arena(tiny_run, tmp_
     np.testing.assert_array_equal(a["truth"], b["truth"])
     assert a["state"].shape[:2] == (2, 256) and b["state"].shape[:2] == (3, 256)
     assert not np.allclose(a["state"][0], a["state"][1])  # two seeds' State-Nets, one probe set
-    # Through the analysis: metrics.json names the same set for both runs.
-    got = [analyze_run(f, episodes=2, tsne_points=20, out=str(tmp_path / f"an{i}"), log=lambda *_: None)
-           for i, f in enumerate((tiny_run, other))]
-    assert got[0]["probe_set"]["fingerprint"] == got[1]["probe_set"]["fingerprint"] == a["fingerprint"]
-    assert got[1]["probe_set"]["label"] == seeds.LABELS[seeds.PROBE]
-    assert len(got[1]["probe_set"]["n_components"]["per_seed"]) == 3
+    # Through the analysis: metrics.json names the same set.
+    got = analyze_run(other, episodes=2, tsne_points=20, out=str(tmp_path / "analysis"), log=lambda *_: None)
+    assert got["probe_set"]["fingerprint"] == a["fingerprint"]
+    assert got["probe_set"]["label"] == seeds.LABELS[seeds.PROBE]
+    assert len(got["probe_set"]["n_components"]["per_seed"]) == 3
+    saved = json.load(open(tmp_path / "analysis" / "metrics.json"))
+    assert saved["probe_set"]["fingerprint"] == a["fingerprint"] and saved["probe_set"]["size"] == 256
 
 
 def test_bad_arguments_are_one_sentence(tiny_run, tmp_path):
