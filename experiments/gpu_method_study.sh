@@ -30,6 +30,8 @@ POINTS=("default" "quantile_10_30 dynamics_pair_frac=0.1 causality_pair_frac=0.3
 args=(); for p in "${POINTS[@]}"; do args+=(--point $p); done
 pids=()
 sweep select_dynamic 1000 "$SEL" --chunk-size $(( ${#POINTS[@]} * SEL )) "${args[@]}" & pids+=($!)
+# ONLY_DYNAMIC=1: the dynamic arms on the selection seeds alone (a short call)
+[ "${ONLY_DYNAMIC:-0}" = 1 ] && { wait "${pids[@]}"; exit 0; }
 for s in beams40 camera_only rmsnorm_fusion paper; do
   sweep "select_$s" 1000 "$SEL" --chunk-size "$SEL" ${STATIC[$s]} --point default & pids+=($!)
 done
