@@ -44,8 +44,18 @@ import math
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
-from rliable import library as rly_library
-from rliable import metrics as rly_metrics
+
+class _Rliable:
+    """rliable, imported on first use: it pulls in arch and pandas, which most commands never need."""
+
+    def __getattr__(self, name):
+        from rliable import library, metrics
+
+        self.library, self.metrics = library, metrics
+        return getattr(self, name)
+
+
+_rly = _Rliable()
 
 DEFAULT_REPS = 2000
 """Bootstrap resamples. rliable's papers use 50,000; 2,000 keeps a 17-experiment report to
@@ -99,11 +109,11 @@ def _as_runs(values) -> tuple[np.ndarray, int]:
 
 def _statistic(name: str) -> Callable[[np.ndarray], float]:
     if name == "mean":
-        return rly_metrics.aggregate_mean
+        return _rly.metrics.aggregate_mean
     if name == "iqm":
-        return rly_metrics.aggregate_iqm
+        return _rly.metrics.aggregate_iqm
     if name == "median":
-        return rly_metrics.aggregate_median
+        return _rly.metrics.aggregate_median
     if name == "std":
         return lambda s: float(np.std(s))
     raise ValueError(f"statistic must be one of {STATISTICS}; got {name!r}.")
@@ -133,12 +143,12 @@ def summarize_seeds(values, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED) 
     if n == 0:
         nan = float("nan")
         return dict(out, mean=nan, iqm=nan, mean_ci=(nan, nan), iqm_ci=(nan, nan))
-    mean, iqm = float(rly_metrics.aggregate_mean(runs)), float(rly_metrics.aggregate_iqm(runs))
+    mean, iqm = float(_rly.metrics.aggregate_mean(runs)), float(_rly.metrics.aggregate_iqm(runs))
     if n == 1:
         return dict(out, mean=mean, iqm=iqm, mean_ci=(mean, mean), iqm_ci=(iqm, iqm))
-    both = lambda s: np.array([rly_metrics.aggregate_mean(s), rly_metrics.aggregate_iqm(s)])
+    both = lambda s: np.array([_rly.metrics.aggregate_mean(s), _rly.metrics.aggregate_iqm(s)])
     with _numpy_seed(seed):
-        _, cis = rly_library.get_interval_estimates(
+        _, cis = _rly.library.get_interval_estimates(
             {"x": runs}, both, reps=reps, confidence_interval_size=CONFIDENCE)
     ci = cis["x"]  # [2 (lo, hi), 2 (mean, iqm)]
     return dict(out, mean=mean, iqm=iqm, mean_ci=_interval(ci[:, 0]), iqm_ci=_interval(ci[:, 1]))
@@ -159,7 +169,7 @@ def statistic_interval(values, statistic: str = "mean", reps: int = DEFAULT_REPS
     if n == 1:
         return dict(value=value, ci=(value, value), n=1, n_nan=n_nan)
     with _numpy_seed(seed):
-        _, cis = rly_library.get_interval_estimates(
+        _, cis = _rly.library.get_interval_estimates(
             {"x": runs}, lambda s: np.array([func(s)]), reps=reps, confidence_interval_size=CONFIDENCE)
     return dict(value=value, ci=_interval(cis["x"][:, 0]), n=n, n_nan=n_nan)
 
@@ -192,8 +202,8 @@ def compare(a, b, higher_is_better: bool = True, statistic: str = "mean",
     sign = 1.0 if higher_is_better else -1.0
 
     def all_three(x, y):
-        return np.array([rly_metrics.probability_of_improvement(sign * x, sign * y),
-                         rly_metrics.aggregate_mean(x) - rly_metrics.aggregate_mean(y),
+        return np.array([_rly.metrics.probability_of_improvement(sign * x, sign * y),
+                         _rly.metrics.aggregate_mean(x) - _rly.metrics.aggregate_mean(y),
                          func(x) - func(y)])
 
     point = all_three(xa, xb)
@@ -201,7 +211,7 @@ def compare(a, b, higher_is_better: bool = True, statistic: str = "mean",
     if xa.shape[0] < 2 or xb.shape[0] < 2:
         return dict(out, ci=nan2, mean_diff_ci=nan2, diff_ci=nan2)
     with _numpy_seed(seed):
-        _, cis = rly_library.get_interval_estimates(
+        _, cis = _rly.library.get_interval_estimates(
             {"ab": [xa, xb]}, all_three, reps=reps, confidence_interval_size=CONFIDENCE)
     ci = cis["ab"]
     return dict(out, ci=_interval(ci[:, 0]), mean_diff_ci=_interval(ci[:, 1]),
@@ -309,7 +319,7 @@ def curve_band(per_seed_curves, window: int, reps: int = DEFAULT_REPS,
             return np.nanmean(s, axis=0)
 
     with _numpy_seed(seed):
-        _, cis = rly_library.get_interval_estimates(
+        _, cis = _rly.library.get_interval_estimates(
             {"c": windows}, col_mean, reps=reps, confidence_interval_size=CONFIDENCE)
     return mean, cis["c"][0], cis["c"][1]
 
@@ -347,11 +357,11 @@ def performance_profile(values_by_arm: Mapping[str, Sequence[float]], taus,
             out[arm] = dict(profile=nan, lo=nan, hi=nan, n=0)
             continue
         if x.shape[0] == 1:
-            prof = rly_library.score_distributions(x, taus)
+            prof = _rly.library.score_distributions(x, taus)
             out[arm] = dict(profile=prof, lo=prof.copy(), hi=prof.copy(), n=1)
             continue
         with _numpy_seed(seed):
-            prof, cis = rly_library.create_performance_profile({arm: x}, taus, reps=reps)
+            prof, cis = _rly.library.create_performance_profile({arm: x}, taus, reps=reps)
         out[arm] = dict(profile=prof[arm], lo=cis[arm][0], hi=cis[arm][1], n=x.shape[0])
     return out
 
