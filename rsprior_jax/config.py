@@ -22,7 +22,11 @@ from rsprior_jax.priors import DEFAULT_WEIGHTS, KINDS
 
 REPRESENTATIONS = ("priors", "true_pose", "end_to_end", "autoencoder")
 STATE_UPDATED = ("priors", "autoencoder")  # representations whose State-Net has its own, scheduled updates
-STATE_UPDATE_MODES = ("map", "vmap", "coalesce")  # how the due runs' State-Net updates run (TrainConfig.state_update_mode)
+STATE_UPDATE_MODES = (
+    "map",
+    "vmap",
+    "coalesce",
+)  # how the due runs' State-Net updates run (TrainConfig.state_update_mode)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,7 +48,10 @@ class TrainConfig:
     chunk_steps: int = 100
     """Env steps per compiled chunk (the driver logs and checkpoints between chunks)."""
     representation: str = "priors"
-    """'priors' (State-Net trained by the priors), 'true_pose' (Q-Net on x, y, cos, sin of yaw), 'end_to_end' (State-Net trained by the TD loss), 'autoencoder' (State-Net + decoder trained by reconstruction MSE on the priors' schedule)."""
+    """'priors' (State-Net trained by the priors), 'true_pose' (Q-Net on x, y, cos, sin of yaw), 'end_to_end' (State-
+    Net trained by the TD loss), 'autoencoder' (State-Net + decoder trained by reconstruction MSE on the priors'
+    schedule).
+    """
     prior_kind: str = "reward"
     """'reward' (reward-shaped priors) or 'action' (Jonschkowski & Brock 2015)."""
     modality: str = "camera+lidar"
@@ -67,32 +74,71 @@ class TrainConfig:
     state_batch_size: int = 256
     """Prior-loss minibatch B (B x B pairs); for autoencoder, the reconstruction minibatch."""
     cache_features: bool = True
-    """Keep the frozen State-Net's states in the replay (refreshed at each State-Net update), so DDQN updates do not rerun it."""
+    """Keep the frozen State-Net's states in the replay (refreshed at each State-Net update), so DDQN updates do not
+    rerun it.
+    """
     refresh_batch_size: int = 4096
-    """Observations per pass when the cached states are refreshed (the replay in ceil(N*capacity/this) sequential passes; more is faster and needs more memory)."""
+    """Observations per pass when the cached states are refreshed (the replay in ceil(N*capacity/this) sequential
+    passes; more is faster and needs more memory).
+    """
     conv_impl: str = "lax"
-    """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv) or 'patches' (patches @ kernel: the same parameters and result; a batched matmul under vmap over runs). Acting and the cached-state refresh use nn.Conv."""
+    """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv) or 'patches' (patches @ kernel: the same
+    parameters and result; a batched matmul under vmap over runs). Acting and the cached-state refresh use nn.Conv.
+    """
     state_update_mode: str = "map"
-    """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due ones); 'coalesce': a due run waits, untouched (no env step, no DDQN update), until the other runs soon due are due too or it has waited ``coalesce_wait_steps``, then all waiting runs update in one vmapped program (the release rule is in ``rsprior_jax.train``). 'coalesce' changes when a run's update happens, not what it computes: a run's results are those of 'vmap' bit for bit ('vmap' and 'map' differ by the float reassociation of a vmapped update). 'map' is faster than 'vmap' on both the CPU and the H100 (BENCHMARKS.md)."""
+    """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due
+    ones); 'coalesce': a due run waits, untouched (no env step, no DDQN update), until the other runs soon due are
+    due too or it has waited ``coalesce_wait_steps``, then all waiting runs update in one vmapped program (the
+    release rule is in ``rsprior_jax.train``). 'coalesce' changes when a run's update happens, not what it computes:
+    a run's results are those of 'vmap' bit for bit ('vmap' and 'map' differ by the float reassociation of a vmapped
+    update). 'map' is faster than 'vmap' on both the CPU and the H100 (BENCHMARKS.md).
+    """
     coalesce_wait_steps: int = 50
-    """'coalesce' mode: the most lockstep steps a due run waits for the others before the waiting runs update (0: no waiting, every due run updates at once, vmapped). A waiting run's steps are not env steps: its budget takes up to this many lockstep steps more per State-Net update (``train.chunk_limit``)."""
+    """'coalesce' mode: the most lockstep steps a due run waits for the others before the waiting runs update (0: no
+    waiting, every due run updates at once, vmapped). A waiting run's steps are not env steps: its budget takes up
+    to this many lockstep steps more per State-Net update (``train.chunk_limit``).
+    """
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
     fusion: str = "concat"
-    """How the State-Net's last layer combines its branches' n-dim predictions: 'concat' (as they are), 'layernorm' (each normalised to zero mean and unit variance over its n entries, no learned scale or shift: drops 2 of n degrees of freedom per branch) or 'rmsnorm' (each divided by its root-mean-square: drops only its scale). Per sample, deterministic, no new parameters."""
+    """How the State-Net's last layer combines its branches' n-dim predictions: 'concat' (as they are), 'layernorm'
+    (each normalised to zero mean and unit variance over its n entries, no learned scale or shift: drops 2 of n
+    degrees of freedom per branch) or 'rmsnorm' (each divided by its root-mean-square: drops only its scale). Per
+    sample, deterministic, no new parameters.
+    """
     lidar_hidden: int = 0
     """Width of the LiDAR branch's dense layer; 0: the same as ``hidden``."""
     small_out_init: bool = False
-    """Initialise the State-Net's last (fuse) layer kernel at 1e-2 of its usual (LeCun normal) scale, bias 0. An exactly zero kernel gives every observation the same state, where the gradient of every prior term is exactly 0 (the priors would never move it), so this is the near-zero version of a zero-init."""
+    """Initialise the State-Net's last (fuse) layer kernel at 1e-2 of its usual (LeCun normal) scale, bias 0. An
+    exactly zero kernel gives every observation the same state, where the gradient of every prior term is exactly 0
+    (the priors would never move it), so this is the near-zero version of a zero-init.
+    """
     probe_size: int = 1024
-    """Observations in the fixed probe set of the arena (``rsprior_jax.probe``) that the per-update diagnostics and the state alignment read; half fit the ridge probe, half score it."""
+    """Observations in the fixed probe set of the arena (``rsprior_jax.probe``) that the per-update diagnostics and the
+    state alignment read; half fit the ridge probe, half score it.
+    """
 
     def validate(self):
         def bad(field, allowed):
             raise ValueError(f"config {field}={getattr(self, field)!r} is invalid; {allowed}.")
-        for f in ("num_seeds", "num_envs", "episodes", "chunk_steps", "state_dim", "hidden", "batch_size",
-                  "updates_per_step", "target_period", "state_update_every", "state_update_steps",
-                  "state_batch_size", "refresh_batch_size", "eval_episodes", "probe_size"):
+
+        for f in (
+            "num_seeds",
+            "num_envs",
+            "episodes",
+            "chunk_steps",
+            "state_dim",
+            "hidden",
+            "batch_size",
+            "updates_per_step",
+            "target_period",
+            "state_update_every",
+            "state_update_steps",
+            "state_batch_size",
+            "refresh_batch_size",
+            "eval_episodes",
+            "probe_size",
+        ):
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 bad(f, "it must be a positive integer")
@@ -106,8 +152,11 @@ class TrainConfig:
             bad("conv_impl", f"use one of {CONV_IMPLS}")
         if self.state_update_mode not in STATE_UPDATE_MODES:
             bad("state_update_mode", f"use one of {STATE_UPDATE_MODES}")
-        if not isinstance(self.coalesce_wait_steps, int) or isinstance(self.coalesce_wait_steps, bool) \
-                or self.coalesce_wait_steps < 0:
+        if (
+            not isinstance(self.coalesce_wait_steps, int)
+            or isinstance(self.coalesce_wait_steps, bool)
+            or self.coalesce_wait_steps < 0
+        ):
             bad("coalesce_wait_steps", "it must be a non-negative integer")
         if self.representation not in REPRESENTATIONS:
             bad("representation", f"use one of {REPRESENTATIONS}")
@@ -125,7 +174,11 @@ class TrainConfig:
             bad("probe_size", "the ridge probe needs at least 4 observations")
         for f in ("batch_size", "state_batch_size"):
             if getattr(self, f) > self.num_envs * self.buffer_capacity:
-                bad(f, f"it must not exceed the replay capacity num_envs*buffer_capacity={self.num_envs * self.buffer_capacity}")
+                bad(
+                    f,
+                    "it must not exceed the replay capacity "
+                    f"num_envs*buffer_capacity={self.num_envs * self.buffer_capacity}",
+                )
         return self
 
     def replace(self, **kw) -> "TrainConfig":
@@ -185,12 +238,24 @@ PRESETS = {
     # One GPU: 10 seeds x 16 envs, the paper's 1200-episode budget per run.
     "default": TrainConfig(),
     # This 2-core CPU in a few minutes: small sensors, few episodes; learns little.
-    "tiny": TrainConfig(num_seeds=2, num_envs=4, episodes=24, buffer_capacity=400, chunk_steps=25,
-                        batch_size=32, updates_per_step=1, target_period=50, random_episodes=8,
-                        state_update_every=8, state_update_steps=10, state_batch_size=32, eval_episodes=4,
-                        conv_impl="patches",  # on the CPU 2.3x faster State-Net updates (BENCHMARKS.md)
-                        env_overrides=(("n_beams", 40), ("max_steps", 60)),
-                        probe_size=256),  # a smaller probe set: quicker to explore and to score on this CPU
+    "tiny": TrainConfig(
+        num_seeds=2,
+        num_envs=4,
+        episodes=24,
+        buffer_capacity=400,
+        chunk_steps=25,
+        batch_size=32,
+        updates_per_step=1,
+        target_period=50,
+        random_episodes=8,
+        state_update_every=8,
+        state_update_steps=10,
+        state_batch_size=32,
+        eval_episodes=4,
+        conv_impl="patches",  # on the CPU 2.3x faster State-Net updates (BENCHMARKS.md)
+        env_overrides=(("n_beams", 40), ("max_steps", 60)),
+        probe_size=256,
+    ),  # a smaller probe set: quicker to explore and to score on this CPU
     # The paper (Botteghi et al. 2020) and the authors' code where they are explicit; the rest as "default".
     # Hyperparameters it sets are in PRESET_HYPERS["paper"].
     "paper": TrainConfig(
@@ -256,8 +321,10 @@ def parse_value(what: str, name: str, value, default):
             if inner is tuple:
                 groups = value.split(";") if isinstance(value, str) else value
                 item_kind, width = type(default[0][0]), len(default[0])
-                out = tuple(tuple(_parse_scalar(x, item_kind) for x in (g.split(",") if isinstance(g, str) else g))
-                            for g in groups)
+                out = tuple(
+                    tuple(_parse_scalar(x, item_kind) for x in (g.split(",") if isinstance(g, str) else g))
+                    for g in groups
+                )
                 if any(len(g) != width for g in out):
                     raise ValueError
                 return out
@@ -316,21 +383,25 @@ def split_options(options: dict) -> tuple[dict, dict, dict]:
     """Options by name -> (TrainConfig fields, env options, hyperparameters); an unknown name raises ValueError."""
     unknown = sorted(set(options) - set(_CONFIG_FIELDS) - set(_ENV_FIELDS) - set(DEFAULT_HYPERS))
     if unknown:
-        raise ValueError(f"unknown option(s) {', '.join(unknown)}; allowed: config fields "
-                         f"{', '.join(sorted(_CONFIG_FIELDS))}; env options {', '.join(sorted(_ENV_FIELDS))}; "
-                         f"hyperparameters {', '.join(DEFAULT_HYPERS)}.")
+        raise ValueError(
+            f"unknown option(s) {', '.join(unknown)}; allowed: config fields "
+            f"{', '.join(sorted(_CONFIG_FIELDS))}; env options {', '.join(sorted(_ENV_FIELDS))}; "
+            f"hyperparameters {', '.join(DEFAULT_HYPERS)}."
+        )
     pick = lambda names: {k: v for k, v in options.items() if k in names}
     return pick(_CONFIG_FIELDS), pick(_ENV_FIELDS), pick(DEFAULT_HYPERS)
 
 
-def build(preset_name: str = "default", *, env: str | None = None, set=None, env_set=None,
-          hyper=None) -> tuple[TrainConfig, dict[str, Any]]:
+def build(
+    preset_name: str = "default", *, env: str | None = None, set=None, env_set=None, hyper=None
+) -> tuple[TrainConfig, dict[str, Any]]:
     """The one assembly of a run's settings -> (validated TrainConfig, hyperparameters).
 
     ``set``, ``env_set`` and ``hyper`` are TrainConfig fields, env options and hyperparameters,
     each a dict or a list of ``"name=value"`` strings (the CLI's options); text values are
     parsed by the setting's type (``parse_value``). Env options update the preset's
-    ``env_overrides`` and hyperparameters its ``PRESET_HYPERS``; ``env`` (an arena name or MJCF path) overrides ``set``'s. Everything is
+    ``env_overrides`` and hyperparameters its ``PRESET_HYPERS``; ``env`` (an arena name or MJCF path)
+    overrides ``set``'s. Everything is
     checked here, before anything compiles: a bad name or value raises ValueError.
     """
     if preset_name not in PRESETS:
@@ -340,8 +411,9 @@ def build(preset_name: str = "default", *, env: str | None = None, set=None, env
         raise ValueError("config field env_overrides is not set directly; give env options with --env-set (env_set).")
     unknown = sorted(k for k in fields if k not in _CONFIG_FIELDS)
     if unknown:
-        raise ValueError(f"unknown config option(s) {', '.join(unknown)}; "
-                         f"allowed: {', '.join(sorted(_CONFIG_FIELDS))}.")
+        raise ValueError(
+            f"unknown config option(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_CONFIG_FIELDS))}."
+        )
     fields = {k: parse_value("config field", k, v, _CONFIG_FIELDS[k]) for k, v in fields.items()}
     if env is not None:
         fields["env"] = env
@@ -350,10 +422,14 @@ def build(preset_name: str = "default", *, env: str | None = None, set=None, env
     unknown = sorted(k for k in env_options if k not in _ENV_FIELDS)
     if unknown:
         raise ValueError(f"unknown env option(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_ENV_FIELDS))}.")
-    env_over = {**dict(PRESETS[preset_name].env_overrides),
-                **{k: parse_value("env option", k, v, _ENV_FIELDS[k]) for k, v in env_options.items()}}
+    env_over = {
+        **dict(PRESETS[preset_name].env_overrides),
+        **{k: parse_value("env option", k, v, _ENV_FIELDS[k]) for k, v in env_options.items()},
+    }
     env_config(**env_over)  # bad env options fail here, with their own sentence
     cfg = preset(preset_name, **fields, env_overrides=tuple(sorted(env_over.items())))
     hyper = _options(hyper, "--hyper")
-    return cfg, preset_hypers(preset_name, **{k: parse_value("hyperparameter", k, v, 0.0) if k in DEFAULT_HYPERS
-                                              else v for k, v in hyper.items()})
+    return cfg, preset_hypers(
+        preset_name,
+        **{k: parse_value("hyperparameter", k, v, 0.0) if k in DEFAULT_HYPERS else v for k, v in hyper.items()},
+    )

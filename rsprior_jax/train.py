@@ -73,8 +73,17 @@ PRIOR_TERMS = ("temporal_coherence", "proportionality", "causality", "repeatabil
 #     alignment): relative residual, and spread ratio new/old (alignment.procrustes)
 #   td_jump: TD loss of one fixed replay minibatch right after the update minus right before it
 #   probe_r2_*: held-out R^2 of a ridge read-out of probe.TARGETS from the probe states (probe.standardised_r2)
-DIAGNOSTICS = ("dynamics_pair_frac", "causality_pair_frac", "state_norm_mean", "state_std_min", "state_std_max",
-               "drift_residual", "drift_scale", "td_jump", *(f"probe_r2_{k}" for k in probe.TARGETS))
+DIAGNOSTICS = (
+    "dynamics_pair_frac",
+    "causality_pair_frac",
+    "state_norm_mean",
+    "state_std_min",
+    "state_std_max",
+    "drift_residual",
+    "drift_scale",
+    "td_jump",
+    *(f"probe_r2_{k}" for k in probe.TARGETS),
+)
 TD_PROBE_SEED = 7  # the fixed replay minibatch of td_jump
 
 
@@ -190,8 +199,15 @@ def make_train(config: TrainConfig) -> Trainer:
     # A frozen State-Net's states are kept in the replay (refreshed after each State-Net update),
     # so DDQN updates read them instead of running the State-Net on every minibatch.
     cached = config.cache_features and rep in STATE_UPDATED
-    state_net = StateNet(config.state_dim, config.modality, config.hidden, LIDAR_MAX_RANGE, fusion=config.fusion,
-                         lidar_hidden=config.lidar_hidden, small_out_init=config.small_out_init)
+    state_net = StateNet(
+        config.state_dim,
+        config.modality,
+        config.hidden,
+        LIDAR_MAX_RANGE,
+        fusion=config.fusion,
+        lidar_hidden=config.lidar_hidden,
+        small_out_init=config.small_out_init,
+    )
     # The State-Net update's gradient steps may compute the same convolutions another way (conv_impl).
     state_net_update = state_net.clone(conv_impl=config.conv_impl)
     q_net = QNet(env.num_actions, tuple(config.q_hidden))
@@ -212,8 +228,17 @@ def make_train(config: TrainConfig) -> Trainer:
     def transition_example():
         obs = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), obs_spec)
         f32, b = jnp.zeros((), jnp.float32), jnp.zeros((), bool)
-        out = dict(obs=obs, next_obs=obs, action=jnp.zeros((), jnp.int32), reward=f32, terminated=b,
-                   truncated=b, pose=jnp.zeros(3), next_pose=jnp.zeros(3), target=jnp.zeros(2))
+        out = dict(
+            obs=obs,
+            next_obs=obs,
+            action=jnp.zeros((), jnp.int32),
+            reward=f32,
+            terminated=b,
+            truncated=b,
+            pose=jnp.zeros(3),
+            next_pose=jnp.zeros(3),
+            target=jnp.zeros(2),
+        )
         if cached:
             out.update(feat=jnp.zeros(config.state_dim), next_feat=jnp.zeros(config.state_dim))
         return out
@@ -250,16 +275,33 @@ def make_train(config: TrainConfig) -> Trainer:
         s_opt = s_tx.init(s_params)
         s_opt.hyperparams["learning_rate"] = hypers["lr_state"]
         i0 = jnp.zeros((), jnp.int32)
-        log = {f: jnp.zeros((config.episodes,), jnp.int32 if f in ("length", "env_step") else jnp.float32)
-               for f in LOG_FIELDS}
+        log = {
+            f: jnp.zeros((config.episodes,), jnp.int32 if f in ("length", "env_step") else jnp.float32)
+            for f in LOG_FIELDS
+        }
         prior_terms = {k: jnp.zeros((), jnp.float32) for k in PRIOR_TERMS}
         diagnostics = {k: jnp.full((), jnp.nan, jnp.float32) for k in DIAGNOSTICS}
-        return RunState(env=env_state, replay=buffer.init(transition_example(), N, config.buffer_capacity),
-                        q_params=q_params, q_target=q_params, q_opt=q_opt, s_params=s_params, s_target=s_params,
-                        s_opt=s_opt, key=k_run, hypers=hypers, env_steps=i0, q_updates=i0, episodes=i0,
-                        state_updates=i0, next_state_update=jnp.int32(config.random_episodes),
-                        episode_log=log, prior_terms=prior_terms, diagnostics=diagnostics,
-                        update_wait=jnp.int32(-1))
+        return RunState(
+            env=env_state,
+            replay=buffer.init(transition_example(), N, config.buffer_capacity),
+            q_params=q_params,
+            q_target=q_params,
+            q_opt=q_opt,
+            s_params=s_params,
+            s_target=s_params,
+            s_opt=s_opt,
+            key=k_run,
+            hypers=hypers,
+            env_steps=i0,
+            q_updates=i0,
+            episodes=i0,
+            state_updates=i0,
+            next_state_update=jnp.int32(config.random_episodes),
+            episode_log=log,
+            prior_terms=prior_terms,
+            diagnostics=diagnostics,
+            update_wait=jnp.int32(-1),
+        )
 
     def td_loss_fn(params, target_params, batch, h, use_cache=True):
         if rep == "end_to_end":
@@ -280,8 +322,9 @@ def make_train(config: TrainConfig) -> Trainer:
         q = q_values(q_p, feats, tgt)
         next_online = q_values(q_p, next_online_f, tgt)
         next_target = q_values(q_t, next_target_f, tgt)
-        target = ddqn.double_q_target(jax.lax.stop_gradient(next_online), next_target,
-                                      batch["reward"], batch["terminated"], h["gamma"])
+        target = ddqn.double_q_target(
+            jax.lax.stop_gradient(next_online), next_target, batch["reward"], batch["terminated"], h["gamma"]
+        )
         loss, _ = ddqn.td_loss(q, batch["action"], target, h["huber_delta"])
         return loss
 
@@ -307,8 +350,9 @@ def make_train(config: TrainConfig) -> Trainer:
         new_target = ddqn.hard_target_update(new_params, target, n_updates, config.target_period)
         new_target = keep(new_target, target)
         if rep == "end_to_end":
-            run = run.replace(s_params=new_params[0], q_params=new_params[1],
-                              s_target=new_target[0], q_target=new_target[1])
+            run = run.replace(
+                s_params=new_params[0], q_params=new_params[1], s_target=new_target[0], q_target=new_target[1]
+            )
         else:
             run = run.replace(q_params=new_params, q_target=new_target)
         return run.replace(q_opt=opt, q_updates=n_updates), jnp.where(active, loss, 0.0), active
@@ -326,8 +370,9 @@ def make_train(config: TrainConfig) -> Trainer:
         """``buffer.insert`` where ``go``; else the replay as it was (its head slot rewritten with what it held:
         a select of one time slot, not of the whole replay)."""
         head = lambda store: jax.lax.dynamic_index_in_dim(store, replay.head, axis=1, keepdims=False)
-        kept = jax.tree_util.tree_map(lambda x, store: jnp.where(go, jnp.asarray(x).astype(store.dtype), head(store)),
-                                      transition, replay.data)
+        kept = jax.tree_util.tree_map(
+            lambda x, store: jnp.where(go, jnp.asarray(x).astype(store.dtype), head(store)), transition, replay.data
+        )
         out = buffer.insert(replay, kept)
         return out.replace(head=jnp.where(go, out.head, replay.head), count=jnp.where(go, out.count, replay.count))
 
@@ -335,10 +380,21 @@ def make_train(config: TrainConfig) -> Trainer:
         """The run's transition into its replay, its episode log, its DDQN updates. ``go`` ([] bool, "coalesce"
         mode): False leaves the run exactly as it was (a run waiting for its State-Net update takes no step)."""
         es = run.env
-        transition = dict(obs=es.obs, next_obs=new.next_obs, action=action, reward=new.reward, terminated=new.terminated,
-                          truncated=new.truncated, pose=es.info["pose"], next_pose=new.info["next_pose"], target=es.target)
+        transition = dict(
+            obs=es.obs,
+            next_obs=new.next_obs,
+            action=action,
+            reward=new.reward,
+            terminated=new.terminated,
+            truncated=new.truncated,
+            pose=es.info["pose"],
+            next_pose=new.info["next_pose"],
+            target=es.target,
+        )
         if cached:
-            transition.update(feat=feats, next_feat=features(run.s_params, new.next_obs, new.info["next_pose"], es.target))
+            transition.update(
+                feat=feats, next_feat=features(run.s_params, new.next_obs, new.info["next_pose"], es.target)
+            )
         if go is None:
             replay = buffer.insert(run.replay, transition)
         else:
@@ -352,11 +408,17 @@ def make_train(config: TrainConfig) -> Trainer:
         idx = run.episodes + jnp.cumsum(done) - 1
         record = done & (idx < config.episodes)
         slot = jnp.where(record, idx, config.episodes)  # out of range -> dropped
-        values = {"return": new.info["episode_return"], "length": new.info["episode_length"],
-                  "reached": new.info["reached"].astype(jnp.float32), "crashed": new.info["crashed"].astype(jnp.float32),
-                  "env_step": jnp.full((N,), run.env_steps + 1, jnp.int32)}
-        log = {f: run.episode_log[f].at[slot].set(values[f].astype(run.episode_log[f].dtype), mode="drop")
-               for f in LOG_FIELDS}
+        values = {
+            "return": new.info["episode_return"],
+            "length": new.info["episode_length"],
+            "reached": new.info["reached"].astype(jnp.float32),
+            "crashed": new.info["crashed"].astype(jnp.float32),
+            "env_step": jnp.full((N,), run.env_steps + 1, jnp.int32),
+        }
+        log = {
+            f: run.episode_log[f].at[slot].set(values[f].astype(run.episode_log[f].dtype), mode="drop")
+            for f in LOG_FIELDS
+        }
         episodes = jnp.minimum(run.episodes + jnp.sum(done), config.episodes)
         steps = run.env_steps + (1 if go is None else go.astype(jnp.int32))  # a waiting run's env did not step
         run = run.replace(env=new, replay=replay, key=key, env_steps=steps, episode_log=log, episodes=episodes)
@@ -365,9 +427,14 @@ def make_train(config: TrainConfig) -> Trainer:
             run, loss, active = q_update(run, k, go)
             losses.append(loss)
         rec = record.astype(jnp.float32)
-        metrics = {"episodes_done": jnp.sum(rec), "return_sum": jnp.sum(rec * values["return"]),
-                   "reached_sum": jnp.sum(rec * values["reached"]), "crashed_sum": jnp.sum(rec * values["crashed"]),
-                   "td_loss_sum": sum(losses), "td_updates": active.astype(jnp.float32) * config.updates_per_step}
+        metrics = {
+            "episodes_done": jnp.sum(rec),
+            "return_sum": jnp.sum(rec * values["return"]),
+            "reached_sum": jnp.sum(rec * values["reached"]),
+            "crashed_sum": jnp.sum(rec * values["crashed"]),
+            "td_loss_sum": sum(losses),
+            "td_updates": active.astype(jnp.float32) * config.updates_per_step,
+        }
         return run, metrics
 
     def sample_state_batch(replay, key):
@@ -388,19 +455,32 @@ def make_train(config: TrainConfig) -> Trainer:
             recon = decoder.apply({"params": p["decoder"]}, s)
             loss = reconstruction_loss(recon, obs["camera"], obs["lidar"], LIDAR_MAX_RANGE)
             nan = jnp.full((), jnp.nan, jnp.float32)  # no pair masks
-            return loss, ({k: loss if k == "total" else jnp.zeros_like(loss) for k in PRIOR_TERMS},
-                          {"dynamics_pair_frac": nan, "causality_pair_frac": nan})
+            return loss, (
+                {k: loss if k == "total" else jnp.zeros_like(loss) for k in PRIOR_TERMS},
+                {"dynamics_pair_frac": nan, "causality_pair_frac": nan},
+            )
         first, second = batch
         valid = ~(first["terminated"] | first["truncated"])
         tgt = first["target"] if multi else None
-        s, branches = state_net_update.apply(p, first["obs"]["camera"], first["obs"]["lidar"], tgt, return_branches=True)
-        s_next, branches_next = state_net_update.apply(p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt,
-                                                       return_branches=True)
-        tols = priors.pair_thresholds(first["reward"], second["reward"], valid, hypers["dynamics_pair_frac"],
-                                      hypers["causality_pair_frac"], hypers["reward_change_tol"], hypers["reward_diff_tol"])
+        s, branches = state_net_update.apply(
+            p, first["obs"]["camera"], first["obs"]["lidar"], tgt, return_branches=True
+        )
+        s_next, branches_next = state_net_update.apply(
+            p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt, return_branches=True
+        )
+        tols = priors.pair_thresholds(
+            first["reward"],
+            second["reward"],
+            valid,
+            hypers["dynamics_pair_frac"],
+            hypers["causality_pair_frac"],
+            hypers["reward_change_tol"],
+            hypers["reward_diff_tol"],
+        )
         pairs = (first["reward"], second["reward"], first["action"], valid, config.prior_kind, *tols)
         weights = {k: hypers[k] for k in priors.DEFAULT_WEIGHTS}
         loss, terms = priors.total_loss(priors.prior_losses(s, s_next, *pairs), weights, p)
+
         # The authors' regularisation scale, and the same priors on each branch's own prediction (both 0 by
         # default). Where a weight is 0 the updates must be those of the plain method bit for bit. Measured:
         # w_reg_sum * sum(k^2) in the differentiated loss, with w_reg_sum = 0, changed the updates in the last
@@ -408,8 +488,10 @@ def make_train(config: TrainConfig) -> Trainer:
         # w_reg_sum gradient itself (priors.add_kernel_sq_sum_grad); the branch priors sit behind a cond.
         def branch_priors():
             no_reg = {**weights, "w_reg": jnp.zeros_like(weights["w_reg"])}
-            return sum(priors.total_loss(priors.prior_losses(branches[k], branches_next[k], *pairs), no_reg, {})[0]
-                       for k in branches)
+            return sum(
+                priors.total_loss(priors.prior_losses(branches[k], branches_next[k], *pairs), no_reg, {})[0]
+                for k in branches
+            )
 
         zero = jnp.zeros((), jnp.float32)
         reg_sum = hypers["w_reg_sum"] * priors.kernel_sq_sum(p)
@@ -430,16 +512,23 @@ def make_train(config: TrainConfig) -> Trainer:
         def one(carry, k):
             p, opt = carry
             batch = sample_state_batch(replay, k)
-            (_, aux), grads = jax.value_and_grad(state_loss_and_fractions, has_aux=True)(p, batch, hypers, rep != "priors")
+            (_, aux), grads = jax.value_and_grad(state_loss_and_fractions, has_aux=True)(
+                p, batch, hypers, rep != "priors"
+            )
             if rep == "priors":
                 grads = priors.add_kernel_sq_sum_grad(grads, p, hypers["w_reg_sum"])
             updates, opt = s_tx.update(grads, opt, p)
             return (optax.apply_updates(p, updates), opt), aux
 
-        (s_params, s_opt), (terms, fractions) = jax.lax.scan(one, (s_params, s_opt),
-                                                             jax.random.split(key, config.state_update_steps))
-        return (s_params, s_opt, jax.tree_util.tree_map(lambda t: t[-1], terms),
-                jax.tree_util.tree_map(lambda f: jnp.mean(f, 0), fractions))
+        (s_params, s_opt), (terms, fractions) = jax.lax.scan(
+            one, (s_params, s_opt), jax.random.split(key, config.state_update_steps)
+        )
+        return (
+            s_params,
+            s_opt,
+            jax.tree_util.tree_map(lambda t: t[-1], terms),
+            jax.tree_util.tree_map(lambda f: jnp.mean(f, 0), fractions),
+        )
 
     def state_update_one(s_params, s_opt, replay, key, hypers):
         """E gradient steps of the State-Net loss, each on a fresh replay minibatch."""
@@ -452,8 +541,12 @@ def make_train(config: TrainConfig) -> Trainer:
     def probe_set():
         if not probe_cache:
             data = probe.probe_dataset(env, config.probe_size)
-            probe_cache.update(obs={"camera": data["camera"], "lidar": data["lidar"]}, pose=data["pose"],
-                               target=data["target"], truth=data["truth"])
+            probe_cache.update(
+                obs={"camera": data["camera"], "lidar": data["lidar"]},
+                pose=data["pose"],
+                target=data["target"],
+                truth=data["truth"],
+            )
         return probe_cache
 
     if rep in STATE_UPDATED:
@@ -498,16 +591,26 @@ def make_train(config: TrainConfig) -> Trainer:
         std = jnp.std(states, 0)
         td_before = td_probe(old_params, q_params, q_target, replay, hypers)
         td_after = td_probe(params, q_params, q_target, replay, hypers)
-        diag = {**fractions, "state_norm_mean": jnp.mean(jnp.linalg.norm(states, axis=-1)),
-                "state_std_min": jnp.min(std), "state_std_max": jnp.max(std), "drift_residual": residual,
-                "drift_scale": scale_ratio, "td_jump": td_after - td_before, **probe_r2(states)}
+        diag = {
+            **fractions,
+            "state_norm_mean": jnp.mean(jnp.linalg.norm(states, axis=-1)),
+            "state_std_min": jnp.min(std),
+            "state_std_max": jnp.max(std),
+            "drift_residual": residual,
+            "drift_scale": scale_ratio,
+            "td_jump": td_after - td_before,
+            **probe_r2(states),
+        }
         return params, {k: diag[k].astype(jnp.float32) for k in DIAGNOSTICS}
 
     def due_runs(runs: RunState):
         """[R] bool: the run has completed its next K episodes (and may still update)."""
         cap = runs.hypers["max_state_updates"]  # 0: unbounded
-        return ((runs.episodes >= runs.next_state_update) & (runs.next_state_update < config.episodes)
-                & ((cap == 0) | (runs.state_updates.astype(jnp.float32) < cap)))
+        return (
+            (runs.episodes >= runs.next_state_update)
+            & (runs.next_state_update < config.episodes)
+            & ((cap == 0) | (runs.state_updates.astype(jnp.float32) < cap))
+        )
 
     def state_update_of(runs: RunState, due, vmapped: bool):
         """The State-Net update of the `due` runs [R] bool: per due run in turn (``lax.map`` of a ``lax.cond``),
@@ -537,47 +640,85 @@ def make_train(config: TrainConfig) -> Trainer:
 
         def per_run(args):
             s_params, s_opt, replay, key, hypers, prior_terms, diagnostics, q_params, q_target, is_due = args
-            return jax.lax.cond(is_due, lambda: updated(s_params, s_opt, replay, key, hypers, q_params, q_target),
-                                lambda: unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics))
+            return jax.lax.cond(
+                is_due,
+                lambda: updated(s_params, s_opt, replay, key, hypers, q_params, q_target),
+                lambda: unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics),
+            )
 
         def finish_per_run(args):
             s_params, new_params, fractions, q_params, q_target, replay, hypers, diagnostics, is_due = args
             return jax.lax.cond(
-                is_due, lambda: finish(s_params, new_params, fractions, q_params, q_target, replay, hypers),
-                lambda: (s_params, cached_states(replay), diagnostics))
+                is_due,
+                lambda: finish(s_params, new_params, fractions, q_params, q_target, replay, hypers),
+                lambda: (s_params, cached_states(replay), diagnostics),
+            )
 
         if vmapped:  # the gradient steps: one wide program instead of R narrow ones
-            new_params, s_opt, terms, fractions, keys = jax.vmap(steps)(runs.s_params, runs.s_opt, runs.replay,
-                                                                        runs.key, runs.hypers)
+            new_params, s_opt, terms, fractions, keys = jax.vmap(steps)(
+                runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers
+            )
             keep = lambda new, old: jax.tree_util.tree_map(
-                lambda a, b: jnp.where(due.reshape(-1, *[1] * (a.ndim - 1)), a, b), new, old)
+                lambda a, b: jnp.where(due.reshape(-1, *[1] * (a.ndim - 1)), a, b), new, old
+            )
             s_opt, terms, keys = keep(s_opt, runs.s_opt), keep(terms, runs.prior_terms), keep(keys, runs.key)
-            s_params, feats, diag = jax.lax.map(finish_per_run, (
-                runs.s_params, new_params, fractions, runs.q_params, runs.q_target, runs.replay, runs.hypers,
-                runs.diagnostics, due))
+            s_params, feats, diag = jax.lax.map(
+                finish_per_run,
+                (
+                    runs.s_params,
+                    new_params,
+                    fractions,
+                    runs.q_params,
+                    runs.q_target,
+                    runs.replay,
+                    runs.hypers,
+                    runs.diagnostics,
+                    due,
+                ),
+            )
         else:
-            args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, runs.prior_terms,
-                    runs.diagnostics, runs.q_params, runs.q_target, due)
+            args = (
+                runs.s_params,
+                runs.s_opt,
+                runs.replay,
+                runs.key,
+                runs.hypers,
+                runs.prior_terms,
+                runs.diagnostics,
+                runs.q_params,
+                runs.q_target,
+                due,
+            )
             s_params, s_opt, terms, keys, feats, diag = jax.lax.map(per_run, args)
         replay = runs.replay.replace(data={**runs.replay.data, **feats}) if cached else runs.replay
         return runs.replace(
-            s_params=s_params, s_target=s_params, s_opt=s_opt, prior_terms=terms, key=keys, replay=replay,
-            diagnostics=diag, state_updates=runs.state_updates + due,
-            next_state_update=runs.next_state_update + due * config.state_update_every)
+            s_params=s_params,
+            s_target=s_params,
+            s_opt=s_opt,
+            prior_terms=terms,
+            key=keys,
+            replay=replay,
+            diagnostics=diag,
+            state_updates=runs.state_updates + due,
+            next_state_update=runs.next_state_update + due * config.state_update_every,
+        )
 
     def maybe_state_update(runs: RunState):
-        """"map" / "vmap": every due run updates at the end of the step on which it fell due."""
+        """ "map" / "vmap": every due run updates at the end of the step on which it fell due."""
         due = due_runs(runs)
         vmapped = config.state_update_mode == "vmap"
         return jax.lax.cond(jnp.any(due), lambda r: state_update_of(r, due, vmapped), lambda r: r, runs)
 
     def coalesced_state_update(runs: RunState, held):
-        """"coalesce": the waiting runs' update when ``coalesce_release`` says so. `held` [R]: the runs that
+        """ "coalesce": the waiting runs' update when ``coalesce_release`` says so. `held` [R]: the runs that
         waited through this step (they are still due: nothing their being due depends on changed)."""
         due = due_runs(runs)
         cap = runs.hypers["max_state_updates"]
-        later = ((runs.episodes < runs.next_state_update) & (runs.next_state_update < config.episodes)
-                 & ((cap == 0) | (runs.state_updates.astype(jnp.float32) < cap)))
+        later = (
+            (runs.episodes < runs.next_state_update)
+            & (runs.next_state_update < config.episodes)
+            & ((cap == 0) | (runs.state_updates.astype(jnp.float32) < cap))
+        )
         eta = steps_to_due(runs.episodes, runs.next_state_update, runs.env_steps)
         release, wait = coalesce_release(due, held, runs.update_wait, later, eta, config.coalesce_wait_steps)
         runs = runs.replace(update_wait=wait)
@@ -621,6 +762,7 @@ def make_train(config: TrainConfig) -> Trainer:
 
     def evaluate_one(run: RunState, key):
         """Greedy episodes from fresh starts, one per env slot; first episode of each slot counts."""
+
         def q_fn(obs, pose, target):
             feats = features(run.s_params, obs, pose, target)
             return q_values(run.q_params, feats, target), feats
@@ -631,8 +773,18 @@ def make_train(config: TrainConfig) -> Trainer:
     def evaluate(runs, key):
         return jax.vmap(evaluate_one)(runs, jax.random.split(key, R))
 
-    return Trainer(config=config, env=env, init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0),
-                   evaluate=jax.jit(evaluate), policy_features=features, state_net=state_net, q_net=q_net,
-                   state_loss=state_loss, sample_state_batch=sample_state_batch, state_update=state_update_one,
-                   refresh_features=refresh_features,
-                   probe_scores=lambda runs: (probe_set(), probe_scores(runs.s_params))[1])
+    return Trainer(
+        config=config,
+        env=env,
+        init=jax.jit(init),
+        chunk=jax.jit(chunk, donate_argnums=0),
+        evaluate=jax.jit(evaluate),
+        policy_features=features,
+        state_net=state_net,
+        q_net=q_net,
+        state_loss=state_loss,
+        sample_state_batch=sample_state_batch,
+        state_update=state_update_one,
+        refresh_features=refresh_features,
+        probe_scores=lambda runs: (probe_set(), probe_scores(runs.s_params))[1],
+    )
