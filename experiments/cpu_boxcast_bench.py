@@ -14,10 +14,8 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import importlib.metadata
 import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -28,6 +26,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from rsprior_jax import envs  # noqa: E402
+from rsprior_jax.drivers.bench import versions  # noqa: E402
 
 RAYCASTS = ("mjx", "boxes")
 WARMUP = 2
@@ -38,16 +37,6 @@ def _device() -> str:
     if dev.platform == "cpu":
         return f"CPU ({os.cpu_count()} cores)"
     return f"{dev.device_kind} x{jax.device_count()}"
-
-
-def _versions() -> dict:
-    out = {"python": platform.python_version()}
-    for pkg in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy"):
-        try:
-            out[pkg] = importlib.metadata.version(pkg)
-        except importlib.metadata.PackageNotFoundError:
-            out[pkg] = None
-    return out
 
 
 def _step_program(env, n, steps):
@@ -163,7 +152,7 @@ def main(argv=None):
     payload = {
         "what": "env stepping (env.step_batch: kinematic physics + LiDAR + camera) and observe, raycast=mjx vs boxes, same process",
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "device": _device(), "jax_devices": [str(d) for d in jax.devices()], "versions": _versions(),
+        "device": _device(), "jax_devices": [str(d) for d in jax.devices()], "versions": versions(),
         "config": {"env": args.env, "n_beams": c.n_beams, "camera": [c.camera_width, c.camera_height],
                    "physics": c.physics, "substeps": c.substeps, "scan_steps": args.steps, "repeats": args.repeats,
                    "warmup_runs": WARMUP, "statistic": "median over repeats (best: fastest repeat), the two ray casts alternating"},

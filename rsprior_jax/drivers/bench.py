@@ -76,7 +76,8 @@ def _rates(times, n_steps) -> dict:
     return {"median": statistics.median(rates), "min": min(rates), "max": max(rates)}
 
 
-def _versions() -> dict:
+def versions() -> dict:
+    """Python and the versions of the packages a measurement depends on."""
     out = {"python": platform.python_version()}
     for pkg in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy"):
         try:
@@ -452,7 +453,7 @@ def main(argv=None) -> dict:
     config = envs.env_config(**overrides)  # validates the overrides
     report = {
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "device": device_info(), "versions": _versions(), "argv": list(sys.argv[1:] if argv is None else argv),
+        "device": device_info(), "versions": versions(), "argv": list(sys.argv[1:] if argv is None else argv),
         "config": {"env": args.env, "n_beams": config.n_beams, "camera_width": config.camera_width,
                    "camera_height": config.camera_height, "camera_fov": config.camera_fov,
                    "substeps": config.substeps, "scan_length": args.scan_length, "repeats": args.repeats,
