@@ -252,7 +252,7 @@ PRESETS = {
         state_update_steps=10,
         state_batch_size=32,
         eval_episodes=4,
-        conv_impl="patches",  # on the CPU 2.3x faster State-Net updates (BENCHMARKS.md)
+        conv_impl="patches",  # faster State-Net updates on the CPU (BENCHMARKS.md)
         env_overrides=(("n_beams", 40), ("max_steps", 60)),
         probe_size=256,
     ),  # a smaller probe set: quicker to explore and to score on this CPU

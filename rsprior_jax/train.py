@@ -22,8 +22,8 @@ The State-Net update sits behind a scalar ``lax.cond`` (any run due?), so it cos
 on the steps where no run is due. When some run is due, ``state_update_mode="map"`` (the
 default) runs a per-run ``lax.cond`` inside a ``lax.map`` over runs, so only the due runs
 pay, one after another; ``"vmap"`` computes the update for every run at once and keeps it
-for the due ones (one wide program; measured 7x slower on an H100, since runs fall due at
-different steps and the vmapped per-run convolutions are slow).
+for the due ones (one wide program; slower where runs fall due at different steps, since
+every run then computes every update: BENCHMARKS.md).
 
 ``"coalesce"`` makes the due runs' updates coincide without changing what any run computes,
 only when (in lockstep time). A run that falls due (at the end of one of its steps) waits: on
