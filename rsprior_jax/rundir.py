@@ -23,7 +23,9 @@ import csv
 import dataclasses
 import io
 import json
+import logging
 import os
+import sys
 
 import jax
 import numpy as np
@@ -204,13 +206,56 @@ def load_config(out: str) -> tuple[TrainConfig, dict, int]:
     return config, stored, seed
 
 
+class _RestoreReports(logging.Filter):
+    """Holds back what a checkpoint restore's concurrent reads report out of band, and drops it if the restore fails.
+
+    The checkpoint library reads all arrays concurrently; when one read fails, the restore raises at once while
+    the other reads finish later, into a closed event loop or as never-awaited tasks. Each reports through
+    ``sys.unraisablehook`` or the ``asyncio`` logger: hundreds of tracebacks around the one-sentence error. While
+    a restore runs, such reports are held; a restore that succeeds passes them on; after one that fails, they
+    and all later ones are dropped (a failed restore ends the command with its one sentence).
+    """
+
+    def __init__(self):
+        super().__init__()
+        self.previous, self.held, self.failed = sys.unraisablehook, [], False
+
+    def filter(self, record):  # the asyncio logger
+        if not self.failed:
+            self.held.append(record)
+        return False
+
+    def unraisable(self, report):  # sys.unraisablehook
+        if not self.failed:
+            self.held.append(report)
+
+    def __enter__(self):
+        sys.unraisablehook = self.unraisable
+        logging.getLogger("asyncio").addFilter(self)
+        return self
+
+    def __exit__(self, kind, *_):
+        if kind is not None:  # failed: keep dropping the late reads' reports
+            self.failed, self.held = True, []
+            return False
+        sys.unraisablehook = self.previous
+        logging.getLogger("asyncio").removeFilter(self)
+        for report in self.held:
+            if isinstance(report, logging.LogRecord):
+                logging.getLogger("asyncio").handle(report)
+            else:
+                self.previous(report)
+        return False
+
+
 def restore_checkpoint(manager, step: int, abstract, where: str):
     """``manager.restore(step)`` into the shapes of `abstract`; a damaged or foreign checkpoint raises
     RunFolderError naming it (`where`: its folder) instead of the checkpoint library's traceback."""
     import orbax.checkpoint as ocp
 
     try:
-        return manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        with _RestoreReports():
+            return manager.restore(step, args=ocp.args.StandardRestore(abstract))
     except Exception:  # tensorstore, orbax, JSON and shape errors alike: the checkpoint cannot be used
         raise RunFolderError(f"checkpoint {os.path.join(where, str(step))} cannot be restored: it is damaged or "
                              "truncated, or was written by another version.") from None
