@@ -38,12 +38,17 @@ def probe_dataset(env, n: int = 1024, key=None) -> dict:
     [n, 2], ``pose`` [n, 3] (x, y, yaw) and ``truth`` [n, 6] float32 with the columns of ``TARGETS``
     (x, y, cos yaw, sin yaw, distance to the target, heading error to it).
     """
-    # Evaluated now even when first asked for inside a trace: the set is a constant, never a traced value.
+    # The set is a constant, never a traced value: first asked for inside a trace, it is evaluated now, op by op
+    # (``ensure_compile_time_eval``, ~100 small compiles); outside one, as one jitted program.
     with jax.ensure_compile_time_eval():
         key = jax.random.PRNGKey(PROBE_SEED) if key is None else key
         raw = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
         cache_key = (env.name, env.config, np.asarray(env.spec.targets).tobytes(), int(n), np.asarray(raw).tobytes())
-        if cache_key not in _CACHE:
+    if cache_key not in _CACHE:
+        if isinstance(jnp.zeros(()) + 0, jax.core.Tracer):  # inside a trace
+            with jax.ensure_compile_time_eval():
+                _CACHE[cache_key] = _explore(env, int(n), key)
+        else:
             _CACHE[cache_key] = _explore(env, int(n), key)
     return _CACHE[cache_key]
 
