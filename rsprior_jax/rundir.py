@@ -26,6 +26,7 @@ import json
 import logging
 import os
 import sys
+import time
 
 import jax
 import numpy as np
@@ -213,21 +214,29 @@ class _RestoreReports(logging.Filter):
     the other reads finish later, into a closed event loop or as never-awaited tasks. Each reports through
     ``sys.unraisablehook`` or the ``asyncio`` logger: hundreds of tracebacks around the one-sentence error. While
     a restore runs, such reports are held; a restore that succeeds passes them on; after one that fails, they
-    and all later ones are dropped (a failed restore ends the command with its one sentence).
+    and the reports of the next ``LATE_S`` seconds (its reads still in flight) are dropped, later ones pass on.
     """
+
+    LATE_S = 30.0
 
     def __init__(self):
         super().__init__()
-        self.previous, self.held, self.failed = sys.unraisablehook, [], False
+        self.previous, self.held, self.drop_until = sys.unraisablehook, [], None
+
+    def _dropped(self):
+        return self.drop_until is not None and time.monotonic() < self.drop_until
 
     def filter(self, record):  # the asyncio logger
-        if not self.failed:
+        if self.drop_until is None:
             self.held.append(record)
-        return False
+            return False
+        return not self._dropped()
 
     def unraisable(self, report):  # sys.unraisablehook
-        if not self.failed:
+        if self.drop_until is None:
             self.held.append(report)
+        elif not self._dropped():
+            self.previous(report)
 
     def __enter__(self):
         sys.unraisablehook = self.unraisable
@@ -235,8 +244,8 @@ class _RestoreReports(logging.Filter):
         return self
 
     def __exit__(self, kind, *_):
-        if kind is not None:  # failed: keep dropping the late reads' reports
-            self.failed, self.held = True, []
+        if kind is not None:  # failed: its late reads go on reporting for a while; the hooks stay to drop them
+            self.drop_until, self.held = time.monotonic() + self.LATE_S, []
             return False
         sys.unraisablehook = self.previous
         logging.getLogger("asyncio").removeFilter(self)

@@ -234,6 +234,35 @@ def test_analyze_and_export_of_a_truncated_checkpoint(run_dir, tmp_path, command
     assert not (tmp_path / "policy.npz").exists()
 
 
+class _Reporting:
+    """A stand-in checkpoint manager: its restore reports out of band (as late reads do), then fails or not."""
+
+    def __init__(self, fail):
+        self.fail = fail
+
+    def restore(self, step, args):
+        sys.unraisablehook(type("Report", (), {"exc_value": RuntimeError("Event loop is closed")})())
+        if self.fail:
+            raise ValueError("OUT_OF_RANGE: byte range is not valid")
+        return {"step": step}
+
+
+def test_a_restore_holds_out_of_band_reports_and_drops_them_only_if_it_fails(monkeypatch):
+    from rsprior_jax import rundir
+
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", seen.append)
+    assert rundir.restore_checkpoint(_Reporting(fail=False), 3, None, "ckpt") == {"step": 3}
+    assert len(seen) == 1 and sys.unraisablehook == seen.append  # passed on; the hook given back
+    with pytest.raises(rundir.RunFolderError, match="ckpt/3 cannot be restored"):
+        rundir.restore_checkpoint(_Reporting(fail=True), 3, None, "ckpt")
+    sys.unraisablehook(type("Report", (), {"exc_value": RuntimeError("late")})())
+    assert len(seen) == 1  # after a failed restore, its reports and those of its late reads are dropped
+    sys.unraisablehook.__self__.drop_until = time.monotonic()  # ... for LATE_S seconds, then reports pass on again
+    sys.unraisablehook(type("Report", (), {"exc_value": RuntimeError("much later")})())
+    assert str(seen[-1].exc_value) == "much later"
+
+
 # --- sweep grid, policy files, import noise ----------------------------------------------------------------------
 
 

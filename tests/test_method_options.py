@@ -150,6 +150,13 @@ def test_probe_dataset_is_a_constant_of_the_arena():
     assert not np.array_equal(other["camera"], a["camera"]) and not np.allclose(other["pose"], a["pose"])
     moved = probe.probe_dataset(env1, 64, key=jax.random.PRNGKey(1))
     assert not np.allclose(moved["pose"], a["pose"])
+    # first asked for inside a trace (evaluated op by op there), the set is the same constant
+    probe._CACHE.clear()
+    jax.jit(lambda x: x + probe.probe_dataset(envs.make("env1", **TINY_ENV), 64)["truth"].sum())(0.0)
+    c = probe.probe_dataset(env1, 64)
+    for k in a:
+        assert isinstance(c[k], np.ndarray)
+        np.testing.assert_array_equal(a[k], c[k])
 
 
 def test_ridge_probe_equals_sklearn():
