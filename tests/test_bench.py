@@ -13,8 +13,8 @@ def test_bench_quick_json(tmp_path):
     cmd = [sys.executable, "-m", "rsprior_jax.bench", "--quick", "--env", "env1", "--physics", "kinematic",
            "--batch-sizes", "4", "--scan-length", "2", "--repeats", "1", "--seq-steps", "3",
            "--n-beams", "16", "--camera-width", "8", "--camera-height", "6", "--json", str(path),
-           "--sections", "env,train,runs,seq_train,state_update", "--episodes", "4", "--runs", "2",
-           "--seq-train-steps", "5"]
+           "--sections", "env,train,runs,seq_train,state_update,profile", "--episodes", "4", "--runs", "2",
+           "--seq-train-steps", "5", "--profile-dir", str(tmp_path / "prof"), "--profile-top", "5"]
     env = {**os.environ, "JAX_PLATFORMS": "cpu",
            "RSPRIOR_JAX_CACHE": os.path.join(os.environ.get("TMPDIR", "/tmp"), "rsprior_jax_test_xla")}
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
@@ -55,3 +55,58 @@ def test_bench_quick_json(tmp_path):
     for part in ("one_run", "in_turn", "at_once", "refresh"):
         assert su[part]["compile_s"] > 0 and 0 < su[part]["min_s"] <= su[part]["median_s"] <= su[part]["max_s"], part
     assert su["at_once_over_in_turn"] > 0 and "State-Net update" in proc.stdout
+    pr = report["profile"]
+    for kind in ("without_update", "with_update"):  # tiny: the first State-Net update comes within 4 episodes
+        k = pr[kind]
+        assert k["chunk"] > pr["warmup_chunks"] and k["chunk_s"] > 0 and k["source"] == "host threads"
+        assert os.path.isdir(k["trace_dir"]) and 1 <= len(k["top"]) <= 5 and k["total_ms"] > 0
+        assert all(r["total_ms"] > 0 and r["count"] >= 1 for r in k["top"])
+        assert any(r["op"] and r["op"].startswith("jit(chunk)") for r in k["top"])  # named by its JAX op
+    assert sorted(os.listdir(tmp_path / "prof")) == sorted(os.path.basename(pr[k]["trace_dir"]) for k in
+                                                           ("without_update", "with_update"))
+    assert "profile, chunk" in proc.stdout
+
+
+def _trace(folder, events):
+    import gzip
+
+    where = folder / "plugins" / "profile" / "run"
+    where.mkdir(parents=True)
+    with gzip.open(where / "host.trace.json.gz", "wt") as f:
+        json.dump({"traceEvents": events}, f)
+
+
+def test_top_kernels_ranks_device_ops_or_else_the_host_threads_ops(tmp_path):
+    from rsprior_jax.drivers import bench
+
+    meta = [{"ph": "M", "name": "process_name", "pid": 1, "args": {"name": "/host:CPU"}},
+            {"ph": "M", "name": "thread_name", "pid": 1, "tid": 10, "args": {"name": "python"}},
+            {"ph": "M", "name": "thread_name", "pid": 1, "tid": 11, "args": {"name": "tf_XLAEigen/1"}}]
+    host = [{"ph": "X", "pid": 1, "tid": 10, "name": "$api.py block_until_ready", "dur": 9000},
+            {"ph": "X", "pid": 1, "tid": 11, "name": "ThunkExecutor::Execute", "dur": 5000},
+            {"ph": "X", "pid": 1, "tid": 11, "name": "fusion.2", "dur": 1000},
+            {"ph": "X", "pid": 1, "tid": 11, "name": "fusion.2", "dur": 2000},
+            {"ph": "X", "pid": 1, "tid": 11, "name": "while.7", "dur": 1000}]
+    _trace(tmp_path / "cpu", meta + host)
+    k = bench.top_kernels(str(tmp_path / "cpu"), 5, {"fusion.2": "jit(f)/dot_general"})
+    assert k["source"] == "host threads" and k["total_ms"] == 4.0
+    assert [(r["name"], r["total_ms"], r["count"], r["container"], r["op"]) for r in k["top"]] == [
+        ("fusion.2", 3.0, 2, False, "jit(f)/dot_general"), ("while.7", 1.0, 1, True, None)]
+    assert k["top"][0]["share"] == 0.75
+    device = [{"ph": "M", "name": "process_name", "pid": 2, "args": {"name": "/device:GPU:0"}},
+              {"ph": "X", "pid": 2, "tid": 1, "name": "loop_fusion_3", "dur": 500}]
+    _trace(tmp_path / "gpu", meta + host + device)
+    k = bench.top_kernels(str(tmp_path / "gpu"), 5)
+    assert k["source"] == "device" and [r["name"] for r in k["top"]] == ["loop_fusion_3"]
+
+
+def test_hlo_ops_name_each_instruction_by_its_jax_op():
+    import jax
+    import jax.numpy as jnp
+
+    from rsprior_jax.drivers import bench
+
+    text = jax.jit(lambda a, b: jnp.tanh(a @ b).sum()).lower(jnp.ones((8, 8)), jnp.ones((8, 8))).compile().as_text()
+    ops = bench.hlo_ops(text)
+    assert ops and any(v.startswith("jit(") for v in ops.values())
+    assert any("dot_general" in v for v in ops.values()) and any("tanh" in v for v in ops.values())

@@ -39,16 +39,28 @@ chunks, then the training timed up to ``min(--repeats, 3)`` times (median); repo
 amortised env-steps/s (env steps the runs took, a waiting run's steps not counted, over the chunks'
 wall time), the lockstep steps, the update events (chunks with a State-Net update, their median time
 and that of the chunks without) and each run's episode count and State-Net updates.
+
+Profile (``--sections profile``, not in the default sections): after two warm-up chunks the preset's
+training chunks (up to the preset's own episode budget, whatever ``--episodes``) are traced one by one
+with ``jax.profiler.trace`` (a Perfetto trace per chunk, under
+``--profile-dir``) until one chunk without and one with a State-Net update are kept; for each, the
+kernels (device ops; on a CPU, the XLA ops of its worker threads) are ranked by total time. A
+``while``/``cond``/``call`` op contains the ops of its body, which are counted again on their own.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import datetime
+import glob
+import gzip
 import importlib.metadata
 import json
 import os
 import platform
+import re
+import shutil
 import statistics
 import sys
 import time
@@ -66,7 +78,8 @@ FULL = {"batch_sizes": (256, 1024, 4096, 16384), "scan_length": 100, "repeats": 
         "preset": "default", "runs": (1, 3, 48, 192), "seq_train_steps": 300, "episodes": None}
 QUICK = {"batch_sizes": (8, 32), "scan_length": 10, "repeats": 2, "seq_steps": 20,
          "preset": "tiny", "runs": (1, 2), "seq_train_steps": 40, "episodes": None}
-SECTIONS = ("env", "train", "runs", "seq_train", "state_update")
+SECTIONS = ("env", "train", "runs", "seq_train", "state_update", "profile")
+DEFAULT_SECTIONS = ("env", "train", "runs", "seq_train", "state_update")
 WARMUP_RUNS = 2
 
 
@@ -238,6 +251,92 @@ def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | 
     return res
 
 
+CONTAINERS = ("while", "cond", "call", "conditional")
+
+
+def hlo_ops(hlo_text: str) -> dict:
+    """{instruction name: its JAX op name (``metadata op_name``)} of an optimised HLO module's text, each name also
+    with '.' as '_' (how GPU kernels of fusions are named)."""
+    out = {}
+    for m in re.finditer(r"^\s*(?:ROOT )?%?([\w.\-]+) = [^\n]*?metadata=\{[^}\n]*?op_name=\"([^\"]+)\"", hlo_text,
+                         re.MULTILINE):
+        out[m.group(1)] = out[m.group(1).replace(".", "_")] = m.group(2)
+    return out
+
+
+def top_kernels(trace_dir: str, top: int = 15, ops: dict | None = None) -> dict:
+    """The kernels of the Perfetto trace under `trace_dir`, ranked by total time.
+
+    Kernels: the complete events of device processes ("/device:..."); where there are none (a CPU
+    backend), those of the host's non-Python threads (the XLA ops), less the executor's own wrapper
+    events (C++ names, "A::B"). Returns {"source", "total_ms", "top": [{name, op, total_ms, count, share,
+    container}]}; ``op``: the JAX op the kernel came from (`ops`, ``hlo_ops`` of the compiled program), ``share``
+    of the ranked events' total, ``container`` for while/cond/call ops, whose time includes their bodies' ops
+    (also listed on their own).
+    """
+    files = glob.glob(os.path.join(trace_dir, "**", "*.trace.json.gz"), recursive=True)
+    if not files:
+        raise FileNotFoundError(f"no Perfetto trace (*.trace.json.gz) under {trace_dir}")
+    with gzip.open(max(files, key=os.path.getmtime), "rt") as f:
+        data = json.load(f)
+    events = data["traceEvents"] if isinstance(data, dict) else data
+    meta = lambda kind: {(e["pid"], e.get("tid")) if kind == "thread_name" else e["pid"]: e["args"]["name"]
+                         for e in events if e.get("ph") == "M" and e.get("name") == kind}
+    procs, threads = meta("process_name"), meta("thread_name")
+    complete = [e for e in events if e.get("ph") == "X"]
+    device = [e for e in complete if str(procs.get(e["pid"], "")).startswith("/device:")]
+    if device:
+        kernels, source = device, "device"
+    else:
+        kernels = [e for e in complete if threads.get((e["pid"], e.get("tid"))) != "python" and "::" not in e["name"]]
+        source = "host threads"
+    total, count = collections.Counter(), collections.Counter()
+    for e in kernels:
+        total[e["name"]] += e.get("dur", 0) / 1e3
+        count[e["name"]] += 1
+    ranked = sum(total.values())
+    ops = ops or {}
+    rows = [{"name": name, "op": ops.get(name.removeprefix("end: ")), "total_ms": ms, "count": count[name],
+             "share": ms / ranked if ranked else None, "container": name.split(".")[0] in CONTAINERS}
+            for name, ms in total.most_common(top)]
+    return {"source": source, "total_ms": ranked, "top": rows}
+
+
+def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chunks: int = WARMUP_RUNS) -> dict:
+    """A profiler trace of one training chunk without and one with a State-Net update (see the module doc)."""
+    if os.path.isdir(out_dir) and os.listdir(out_dir):
+        if not glob.glob(os.path.join(out_dir, "*", "plugins", "profile")):
+            raise ValueError(f"--profile-dir {out_dir} holds files other than traces of this benchmark; "
+                             "name an empty or new folder.")
+        shutil.rmtree(out_dir)
+    trainer = make_train(config)
+    runs = trainer.init(*init_args(config, C.hypers(), seed))
+    compiled = trainer.chunk.lower(runs).compile()
+    ops = hlo_ops(compiled.as_text())
+    limit = chunk_limit(config, trainer.env.config.max_steps)
+    done = budget_reached(config.episodes)
+    for _ in range(warmup_chunks):
+        runs, metrics = compiled(runs)
+        jax.block_until_ready(metrics)
+    kept, chunk = {}, warmup_chunks
+    while len(kept) < 2 and chunk < limit and not done(runs):
+        chunk += 1
+        before = int(np.asarray(runs.state_updates).sum())
+        where = os.path.join(out_dir, f"chunk_{chunk:04d}")
+        with jax.profiler.trace(where, create_perfetto_trace=True):
+            t0 = time.perf_counter()
+            runs, metrics = compiled(runs)
+            jax.block_until_ready(metrics)
+            seconds = time.perf_counter() - t0
+        kind = "with_update" if int(np.asarray(runs.state_updates).sum()) > before else "without_update"
+        if kind in kept:
+            shutil.rmtree(where)
+            continue
+        kept[kind] = {"chunk": chunk, "chunk_s": seconds, "trace_dir": where, **top_kernels(where, top, ops)}
+    return {"num_runs": config.num_seeds, "chunk_steps": config.chunk_steps, "num_envs": config.num_envs,
+            "warmup_chunks": warmup_chunks, **kept}
+
+
 UPDATE_MODES = ("map", "vmap", "coalesce")
 
 
@@ -344,8 +443,12 @@ def parse_args(argv=None):
     p.add_argument("--camera-height", type=int, default=None)
     p.add_argument("--substeps", type=int, default=None,
                    help="physics substeps per control step (default: the env's, 4)")
-    p.add_argument("--sections", default=",".join(SECTIONS),
-                   help=f"comma-separated measurements (default all: {','.join(SECTIONS)})")
+    p.add_argument("--sections", default=",".join(DEFAULT_SECTIONS),
+                   help=f"comma-separated measurements (default {','.join(DEFAULT_SECTIONS)}; "
+                        f"also: {','.join(sorted(set(SECTIONS) - set(DEFAULT_SECTIONS)))})")
+    p.add_argument("--profile-dir", default="bench_profile",
+                   help="folder of the profile section's traces (default bench_profile; replaced if it holds traces)")
+    p.add_argument("--profile-top", type=int, default=15, help="kernels listed per traced chunk (default 15)")
     p.add_argument("--preset", default=None,
                    help="training preset of the train/runs sections (default default; quick tiny)")
     p.add_argument("--episodes", type=int, default=None,
@@ -441,6 +544,19 @@ def _table(report) -> str:
                          f"{m['amortised_env_steps_per_s']['median']:>14,.0f}{m['speedup_vs_map']:>7.2f}"
                          f"{t['chunks']:>8}{t['chunks_with_update']:>11}{fmt(t['chunk_with_update_median_s']):>12}"
                          f"{fmt(t['chunk_without_update_median_s']):>13}")
+    pr = report.get("profile")
+    if pr:
+        for kind in ("without_update", "with_update"):
+            k = pr.get(kind)
+            if not k:
+                lines.append(f"profile: no chunk {kind.replace('_', ' ')} within the budget")
+                continue
+            lines.append(f"profile, chunk {k['chunk']} {kind.replace('_', ' ')} ({k['chunk_s']:.3f} s; kernels of "
+                         f"the {k['source']}, {k['total_ms']:,.1f} ms in all; trace {k['trace_dir']}):")
+            for r in k["top"]:
+                lines.append(f"  {r['total_ms']:>10,.2f} ms {r['share']:>6.1%} x{r['count']:<6} {r['name']}"
+                             + ("  (contains its body)" if r["container"] else "")
+                             + (f"  {r['op']}" if r["op"] else ""))
     return "\n".join(lines)
 
 
@@ -481,7 +597,7 @@ def main(argv=None) -> dict:
                 if seq_rate and "error" not in res:
                     res["speedup_vs_sequential"] = res["steps_per_s"]["median"] / seq_rate
                 report["env"].append(res)
-    if {"train", "runs", "seq_train", "state_update"} & set(args.sections):
+    if {"train", "runs", "seq_train", "state_update", "profile"} & set(args.sections):
         fields = {"episodes": args.episodes} if args.episodes else {}
         fields.update(C.parse_pairs(args.set, "--set"))
         tcfg, _ = C.build(args.preset, env=args.env, set=fields, env_set=overrides)
@@ -516,6 +632,11 @@ def main(argv=None) -> dict:
         if "state_update" in args.sections:
             print(f"State-Net update of {tcfg.num_seeds} runs ...", file=sys.stderr, flush=True)
             report["state_update"] = bench_state_update(tcfg, args.seed, args.repeats, args.episodes)
+        if "profile" in args.sections:
+            print(f"profile of {tcfg.num_seeds} runs' chunks into {args.profile_dir} ...", file=sys.stderr, flush=True)
+            # the preset's own episode budget (not --episodes): the traced chunks must reach a State-Net update
+            report["profile"] = bench_profile(tcfg.replace(episodes=C.PRESETS[args.preset].episodes),
+                                              args.profile_dir, args.seed, args.profile_top)
     print(_table(report))
     if args.json:
         with open(args.json, "w") as f:
