@@ -152,7 +152,8 @@ def test_probe_dataset_is_a_constant_of_the_arena():
     assert not np.allclose(moved["pose"], a["pose"])
     # first asked for inside a trace (evaluated op by op there), the set is the same constant
     probe._CACHE.clear()
-    jax.jit(lambda x: x + probe.probe_dataset(envs.make("env1", **TINY_ENV), 64)["truth"].sum())(0.0)
+    fresh = envs.make("env1", **TINY_ENV)
+    jax.jit(lambda x: x + probe.probe_dataset(fresh, 64)["truth"].sum())(0.0)
     c = probe.probe_dataset(env1, 64)
     for k in a:
         assert isinstance(c[k], np.ndarray)
