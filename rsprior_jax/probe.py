@@ -9,6 +9,7 @@ ground-truth quantities from the states on one part of the set and scores R^2 on
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import jax
@@ -45,10 +46,8 @@ def probe_dataset(env, n: int = 1024, key=None) -> dict:
         raw = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
         cache_key = (env.name, env.config, np.asarray(env.spec.targets).tobytes(), int(n), np.asarray(raw).tobytes())
     if cache_key not in _CACHE:
-        if isinstance(jnp.zeros(()) + 0, jax.core.Tracer):  # inside a trace
-            with jax.ensure_compile_time_eval():
-                _CACHE[cache_key] = _explore(env, int(n), key)
-        else:
+        in_trace = isinstance(jnp.zeros(()) + 0, jax.core.Tracer)
+        with jax.ensure_compile_time_eval() if in_trace else contextlib.nullcontext():
             _CACHE[cache_key] = _explore(env, int(n), key)
     return _CACHE[cache_key]
 

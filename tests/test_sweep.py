@@ -9,6 +9,7 @@ the resume is compared on one device."""
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -120,6 +121,21 @@ def test_sharded_sweep_and_interrupted_resume_agree(tmp_path):
     assert proc.returncode == 0, stderr[-3000:]
     assert "the chunk in flight is saved" in stdout
     assert (out / "inflight.json").is_file() and not os.listdir(out / "runs")
+
+    # A copy with a damaged in-flight checkpoint: one sentence, and runs 0..1 train from their start, as uninterrupted.
+    damaged = tmp_path / "damaged"
+    shutil.copytree(out, damaged)
+    files = [os.path.join(d, f) for d, _, fs in os.walk(damaged / "inflight") for f in fs if "ocdbt" in d]
+    big = max(files, key=os.path.getsize)
+    with open(big, "r+b") as f:
+        f.truncate(os.path.getsize(big) // 2)
+    r = _sweep(damaged, "--chunk-size", "2", "--max-chunks", "1")
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
+    assert "cannot be restored" in r.stdout and "Training runs 0..1 from their start." in r.stdout, r.stdout
+    for i in range(2):
+        got = json.loads((damaged / "runs" / f"run_{i:05d}.json").read_text())
+        want = json.loads((plain / "runs" / f"run_{i:05d}.json").read_text())
+        assert {c: got[c] for c in OUTCOME} == {c: want[c] for c in OUTCOME}, i
 
     r = _sweep(out, "--chunk-size", "2", "--max-chunks", "2")
     assert r.returncode == 0, r.stderr[-3000:]

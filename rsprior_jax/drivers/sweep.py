@@ -65,7 +65,7 @@ from rsprior_jax import config as C
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import MEMORY_FACTOR, device_budget_bytes, state_bytes
 from rsprior_jax.drivers.sweep_report import CURVE_WINDOW, WINDOW, write_report
-from rsprior_jax.rundir import TrainingError, atomic_write, summarize_log
+from rsprior_jax.rundir import RunFolderError, TrainingError, atomic_write, restore_checkpoint, summarize_log
 from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, chunk_limit, make_train
 
 def parse_grid(text: str | list[str]) -> dict[str, list[float]]:
@@ -383,10 +383,9 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                 abstract = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding),
                                                   jax.eval_shape(init, *args))
                 try:
-                    runs = manager.restore(steps, args=ocp.args.StandardRestore(abstract))
-                except (ValueError, KeyError, TypeError) as e:  # written by a version with another RunState
-                    log(f"the interrupted chunk's checkpoint does not fit this version's training state "
-                        f"({type(e).__name__}); training runs {members[0]}..{members[-1]} from their start")
+                    runs = restore_checkpoint(manager, steps, abstract, os.path.join(out, "inflight"))
+                except RunFolderError as e:  # damaged, truncated, or another version's RunState
+                    log(f"{e} Training runs {members[0]}..{members[-1]} from their start.")
                     steps, elapsed, runs = 0, 0.0, None
                     for step in manager.all_steps():
                         manager.delete(step)
