@@ -110,3 +110,26 @@ def test_hlo_ops_name_each_instruction_by_its_jax_op():
     ops = bench.hlo_ops(text)
     assert ops and any(v.startswith("jit(") for v in ops.values())
     assert any("dot_general" in v for v in ops.values()) and any("tanh" in v for v in ops.values())
+
+
+def test_a_stopped_bench_keeps_what_it_measured_in_its_json(tmp_path, monkeypatch):
+    """The JSON is written after each measurement: a bench stopped at its time limit keeps the parts done."""
+    import pytest
+
+    from rsprior_jax.drivers import bench
+
+    calls = []
+
+    def fake_env(env, batch, *a, **k):
+        calls.append(batch)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # stands in for the time limit's signal
+        return {"batch_size": batch, "steps_per_s": {"median": 1.0}}
+
+    monkeypatch.setattr(bench, "bench_env", fake_env)
+    out = tmp_path / "b.json"
+    with pytest.raises(KeyboardInterrupt):
+        bench.main(["--sections", "env", "--no-sequential", "--physics", "kinematic", "--batch-sizes", "4,8",
+                    "--json", str(out)])
+    kept = json.loads(out.read_text())
+    assert kept["partial"] is True and [r["batch_size"] for r in kept["env"]] == [4]

@@ -219,8 +219,10 @@ def _check_state_update(config):
                          f"({', '.join(C.STATE_UPDATED)}); representation={config.representation!r} has none.")
 
 
-def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | None = None) -> dict:
-    """One State-Net update event of the preset, its parts timed apart (see the module doc)."""
+def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | None = None,
+                       on_part=None) -> dict:
+    """One State-Net update event of the preset, its parts timed apart (see the module doc).
+    ``on_part(res)``, if given, gets the result so far after the parts and after each mode's training."""
     _check_state_update(config)
     trainer = make_train(config)
     R = config.num_seeds
@@ -244,7 +246,11 @@ def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | 
     res["at_once_over_in_turn"] = res["at_once"]["median_s"] / res["in_turn"]["median_s"]
     res["device"] = device_info()
     del trained, runs, args, first  # the replays of R runs: free them before the trainings below
-    res["modes"] = bench_state_update_modes(config, seed=seed, repeats=min(repeats, 3), episodes=episodes)
+    res["modes"] = {}
+    if on_part:
+        on_part(res)
+    res["modes"] = bench_state_update_modes(config, seed=seed, repeats=min(repeats, 3), episodes=episodes,
+                                            on_mode=lambda done: on_part and on_part(dict(res, modes=done)))
     base = res["modes"]["map"]["amortised_env_steps_per_s"]["median"]
     for m in res["modes"].values():
         m["speedup_vs_map"] = m["amortised_env_steps_per_s"]["median"] / base
@@ -341,8 +347,9 @@ UPDATE_MODES = ("map", "vmap", "coalesce")
 
 
 def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: int | None = None,
-                             modes=UPDATE_MODES, warmup_chunks: int = WARMUP_RUNS) -> dict:
-    """The same short training under each ``state_update_mode``, side by side (see the module doc)."""
+                             modes=UPDATE_MODES, warmup_chunks: int = WARMUP_RUNS, on_mode=None) -> dict:
+    """The same short training under each ``state_update_mode``, side by side (see the module doc).
+    ``on_mode(out)``, if given, gets the modes measured so far after each one."""
     if episodes is None:  # through the schedule's first two State-Net updates
         episodes = min(config.episodes, config.random_episodes + 2 * config.state_update_every)
     out = {}
@@ -390,6 +397,8 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
                      "amortised_env_steps_per_s": {"median": statistics.median(rates), "min": min(rates),
                                                    "max": max(rates)},
                      "trainings": trainings}
+        if on_mode:
+            on_mode(dict(out))
     return out
 
 
@@ -578,6 +587,11 @@ def main(argv=None) -> dict:
                    "sections": list(args.sections), "preset": args.preset},
         "sequential": None, "env": [],
     }
+    def save(partial=True):  # the JSON after each section: a bench stopped at its time limit keeps what it measured
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(dict(report, partial=True) if partial else report, f, indent=2)
+
     if "env" in args.sections:
         if not args.no_sequential:
             print(f"sequential baseline: {args.repeats} x {args.seq_steps} steps ...", file=sys.stderr, flush=True)
@@ -597,6 +611,7 @@ def main(argv=None) -> dict:
                 if seq_rate and "error" not in res:
                     res["speedup_vs_sequential"] = res["steps_per_s"]["median"] / seq_rate
                 report["env"].append(res)
+                save()
     if {"train", "runs", "seq_train", "state_update", "profile"} & set(args.sections):
         fields = {"episodes": args.episodes} if args.episodes else {}
         fields.update(C.parse_pairs(args.set, "--set"))
@@ -611,6 +626,7 @@ def main(argv=None) -> dict:
             print(f"training, preset {args.preset}: {tcfg.num_seeds} runs x {tcfg.episodes} episodes ...",
                   file=sys.stderr, flush=True)
             report["train"] = bench_train(tcfg, args.seed)
+            save()
         if "runs" in args.sections:
             report["runs"] = []
             for R in args.runs:
@@ -619,6 +635,7 @@ def main(argv=None) -> dict:
                 kept = ("compile_s", "wall_s", "chunk_s_total", "runs_per_s", "runs_per_s_excluding_compile",
                         "amortised_steps_per_s", "peak_bytes_in_use", "mean_episode_length")
                 report["runs"].append({k: res[k] for k in kept} | {"num_runs": R})
+                save()
         if "seq_train" in args.sections:
             print(f"sequential training baseline: {args.seq_train_steps} steps ...", file=sys.stderr, flush=True)
             L = report.get("train", {}).get("mean_episode_length") or next(
@@ -629,9 +646,14 @@ def main(argv=None) -> dict:
                 report["train"]["speedup_vs_sequential"] = report["train"]["amortised_steps_per_s"] / seq
             for r in report.get("runs", []):
                 r["speedup_vs_sequential_runs"] = r["runs_per_s"] * report["seq_train"]["estimated_run_wall_s"]
+            save()
         if "state_update" in args.sections:
             print(f"State-Net update of {tcfg.num_seeds} runs ...", file=sys.stderr, flush=True)
-            report["state_update"] = bench_state_update(tcfg, args.seed, args.repeats, args.episodes)
+            def keep_part(part):
+                report["state_update"] = part
+                save()
+
+            report["state_update"] = bench_state_update(tcfg, args.seed, args.repeats, args.episodes, keep_part)
         if "profile" in args.sections:
             print(f"profile of {tcfg.num_seeds} runs' chunks into {args.profile_dir} ...", file=sys.stderr, flush=True)
             # the preset's own episode budget (not --episodes): the traced chunks must reach a State-Net update
@@ -639,8 +661,7 @@ def main(argv=None) -> dict:
                                               args.profile_dir, args.seed, args.profile_top)
     print(_table(report))
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(report, f, indent=2)
+        save(partial=False)
         print(f"wrote {args.json}")
     return report
 
