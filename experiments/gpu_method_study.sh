@@ -35,6 +35,8 @@ sweep select_dynamic 1000 "$SEL" --chunk-size $(( ${#POINTS[@]} * SEL )) "${args
 for s in beams40 camera_only rmsnorm_fusion paper; do
   sweep "select_$s" 1000 "$SEL" --chunk-size "$SEL" ${STATIC[$s]} --point default & pids+=($!)
 done
+# SELECT_ONLY=1: every arm on the selection seeds, no report seeds and no choice (a short call)
+[ "${SELECT_ONLY:-0}" = 1 ] && { wait "${pids[@]}"; exit 0; }
 sweep report_current_default 2000 "$REP" --chunk-size "$REP" --point default &
 MEM=$(nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits | head -n 1)
 autoencoder() { sweep report_autoencoder 2000 "$REP" --chunk-size "$REP" --set representation=autoencoder --point default; }
