@@ -5,7 +5,7 @@ gpu_start() {
   DEST=${OUT:-results/gpu}
   OUT=$(mktemp -d)/$1
   mkdir -p "$OUT" "$DEST"
-  trap "tar czf '$DEST/$1.tgz' -C '$(dirname "$OUT")' '$1'" EXIT
+  trap "tar czf '$DEST/$1.tgz' --exclude='*/inflight' -C '$(dirname "$OUT")' '$1'" EXIT
   export RSPRIOR_JAX_CACHE=${RSPRIOR_JAX_CACHE:-/tmp/rsprior_xla}
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
 }
