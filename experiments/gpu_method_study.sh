@@ -29,7 +29,7 @@ POINTS=("default" "quantile_10_30 dynamics_pair_frac=0.1 causality_pair_frac=0.3
         "combined dynamics_pair_frac=0.1 causality_pair_frac=0.3 align_states=1 w_branch=1")
 args=(); for p in "${POINTS[@]}"; do args+=(--point $p); done
 pids=()
-sweep select_dynamic 1000 "$SEL" --chunk-size $(( ${#POINTS[@]} * SEL )) "${args[@]}" & pids+=($!)
+sweep select_dynamic 1000 "$SEL" --chunk-size "${DYN_CHUNK:-$(( ${#POINTS[@]} * SEL ))}" "${args[@]}" & pids+=($!)
 # ONLY_DYNAMIC=1: the dynamic arms on the selection seeds alone (a short call)
 [ "${ONLY_DYNAMIC:-0}" = 1 ] && { wait "${pids[@]}"; exit 0; }
 for s in beams40 camera_only rmsnorm_fusion paper; do
