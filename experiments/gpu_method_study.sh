@@ -27,6 +27,9 @@ POINTS=("default" "quantile_10_30 dynamics_pair_frac=0.1 causality_pair_frac=0.3
         "no_dynamics_priors w_proportionality=0 w_repeatability=0" "two_updates max_state_updates=2"
         "aligned align_states=1" "branch_priors w_branch=1"
         "combined dynamics_pair_frac=0.1 causality_pair_frac=0.3 align_states=1 w_branch=1")
+if [ -n "${POINTS_ONLY:-}" ]; then  # POINTS_ONLY="NAME ...": only these dynamic arms (a short call)
+  kept=(); for p in "${POINTS[@]}"; do [[ " $POINTS_ONLY " == *" ${p%% *} "* ]] && kept+=("$p"); done; POINTS=("${kept[@]}")
+fi
 args=(); for p in "${POINTS[@]}"; do args+=(--point $p); done
 pids=()
 sweep select_dynamic 1000 "$SEL" --chunk-size "${DYN_CHUNK:-$(( ${#POINTS[@]} * SEL ))}" "${args[@]}" & pids+=($!)
