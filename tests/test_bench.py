@@ -23,6 +23,7 @@ def test_bench_quick_json(tmp_path):
 
     report = json.loads(path.read_text())
     assert {"date", "device", "versions", "config", "sequential", "env"} <= set(report)
+    assert "partial" not in report  # the finished bench's file
     assert report["device"]["platform"] and report["device"]["device_kind"]
     assert report["versions"]["jax"] and report["versions"]["mujoco"]
     cfg = report["config"]
