@@ -246,11 +246,10 @@ def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | 
     res["at_once_over_in_turn"] = res["at_once"]["median_s"] / res["in_turn"]["median_s"]
     res["device"] = device_info()
     del trained, runs, args, first  # the replays of R runs: free them before the trainings below
-    res["modes"] = {}
-    if on_part:
-        on_part(res)
+    report_part = on_part or (lambda _res: None)
+    report_part(dict(res, modes={}))
     res["modes"] = bench_state_update_modes(config, seed=seed, repeats=min(repeats, 3), episodes=episodes,
-                                            on_mode=lambda done: on_part and on_part(dict(res, modes=done)))
+                                            on_mode=lambda done: report_part(dict(res, modes=done)))
     base = res["modes"]["map"]["amortised_env_steps_per_s"]["median"]
     for m in res["modes"].values():
         m["speedup_vs_map"] = m["amortised_env_steps_per_s"]["median"] / base
@@ -588,9 +587,10 @@ def main(argv=None) -> dict:
         "sequential": None, "env": [],
     }
     def save(partial=True):  # the JSON after each section: a bench stopped at its time limit keeps what it measured
-        if args.json:
-            with open(args.json, "w") as f:
+        if args.json:  # written beside, then renamed: a stop while writing leaves the last whole file
+            with open(args.json + ".tmp", "w") as f:
                 json.dump(dict(report, partial=True) if partial else report, f, indent=2)
+            os.replace(args.json + ".tmp", args.json)
 
     if "env" in args.sections:
         if not args.no_sequential:
