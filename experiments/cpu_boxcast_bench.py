@@ -113,8 +113,9 @@ def bench(name, sizes, steps, repeats, seed=0) -> list:
             print(f"{n:>7} envs  raycast={c.env.config.raycast:<5}  env-steps/s {n * steps / step_med:>12,.0f}  "
                   f"observations/s {n * steps / obs_med:>12,.0f}  (compile step {c.compile_step_s:.1f} s)", flush=True)
         by = {r["raycast"]: r for r in rows[-len(RAYCASTS):]}
-        print(f"{n:>7} envs  speed-up boxes/mjx: env step {by['boxes']['env_steps_per_s'] / by['mjx']['env_steps_per_s']:.2f}x, "
-              f"observe {by['boxes']['observations_per_s'] / by['mjx']['observations_per_s']:.2f}x", flush=True)
+        step_x = by["boxes"]["env_steps_per_s"] / by["mjx"]["env_steps_per_s"]
+        observe_x = by["boxes"]["observations_per_s"] / by["mjx"]["observations_per_s"]
+        print(f"{n:>7} envs  speed-up boxes/mjx: env step {step_x:.2f}x, observe {observe_x:.2f}x", flush=True)
     return rows
 
 
@@ -124,7 +125,8 @@ def _sizes(text):
     except ValueError:
         sizes = ()
     if not sizes or min(sizes) < 1:
-        raise argparse.ArgumentTypeError(f"--sizes {text!r}: give positive integers separated by commas, e.g. 256,1024.")
+        raise argparse.ArgumentTypeError(
+            f"--sizes {text!r}: give positive integers separated by commas, e.g. 256,1024.")
     return sizes
 
 
@@ -150,12 +152,14 @@ def main(argv=None):
                             "observe": by["boxes"]["observations_per_s"] / by["mjx"]["observations_per_s"]}
     c = envs.env_config()
     payload = {
-        "what": "env stepping (env.step_batch: kinematic physics + LiDAR + camera) and observe, raycast=mjx vs boxes, same process",
+        "what": "env stepping (env.step_batch: kinematic physics + LiDAR + camera) and observe, "
+                "raycast=mjx vs boxes, same process",
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "device": _device(), "jax_devices": [str(d) for d in jax.devices()], "versions": versions(),
         "config": {"env": args.env, "n_beams": c.n_beams, "camera": [c.camera_width, c.camera_height],
                    "physics": c.physics, "substeps": c.substeps, "scan_steps": args.steps, "repeats": args.repeats,
-                   "warmup_runs": WARMUP, "statistic": "median over repeats (best: fastest repeat), the two ray casts alternating"},
+                   "warmup_runs": WARMUP,
+                   "statistic": "median over repeats (best: fastest repeat), the two ray casts alternating"},
         "results": rows, "speedup_boxes_over_mjx": speedups,
     }
     tmp = args.out + ".tmp"

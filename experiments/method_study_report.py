@@ -124,10 +124,11 @@ def main(argv=None):
     for name, s in sorted(summary.items(), key=lambda kv: -kv[1]["success"]["mean"]):
         sc, cr, pr = s["success"], s["crash"], s["probe"]
         pi = s.get("vs_baseline", {}).get("prob_improvement")
-        lines.append(f"| {name} | {sc['n']} | {stats.fmt_interval(sc['mean'], sc['mean_ci'])} | {fmt(sc['iqm'])} | "
-                     f"{fmt(s['std_success'])} | {fmt(s['worst_success'])} | {stats.fmt_interval(cr['mean'], cr['mean_ci'])} | "
-                     f"{fmt(pi)} | {fmt(pr['probe_r2_heading'])} | {fmt(pr['probe_r2_cos'])}/{fmt(pr['probe_r2_sin'])} | "
-                     f"{fmt(pr['probe_r2_distance'])} | {', '.join(f'{v:.2f}' for v in sc['per_seed'])} |")
+        cells = [name, str(sc["n"]), stats.fmt_interval(sc["mean"], sc["mean_ci"]), fmt(sc["iqm"]),
+                 fmt(s["std_success"]), fmt(s["worst_success"]), stats.fmt_interval(cr["mean"], cr["mean_ci"]),
+                 fmt(pi), fmt(pr["probe_r2_heading"]), f"{fmt(pr['probe_r2_cos'])}/{fmt(pr['probe_r2_sin'])}",
+                 fmt(pr["probe_r2_distance"]), ", ".join(f"{v:.2f}" for v in sc["per_seed"])]
+        lines.append("| " + " | ".join(cells) + " |")
     table = "\n".join(lines) + "\n"
     with open(os.path.join(args.out, f"{args.mode}_table.md"), "w") as f:
         f.write(table)
