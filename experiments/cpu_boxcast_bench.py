@@ -27,6 +27,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from rsprior_jax import envs  # noqa: E402
 from rsprior_jax.drivers.bench import versions  # noqa: E402
+from rsprior_jax.rundir import atomic_write  # noqa: E402
 
 RAYCASTS = ("mjx", "boxes")
 WARMUP = 2
@@ -162,10 +163,7 @@ def main(argv=None):
                    "statistic": "median over repeats (best: fastest repeat), the two ray casts alternating"},
         "results": rows, "speedup_boxes_over_mjx": speedups,
     }
-    tmp = args.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(payload, f, indent=2)
-    os.replace(tmp, args.out)
+    atomic_write(args.out, json.dumps(payload, indent=2))
     print(f"wrote {args.out}")
 
 

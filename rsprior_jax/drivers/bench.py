@@ -72,6 +72,7 @@ from rsprior_jax import config as C
 from rsprior_jax import envs
 from rsprior_jax.drivers.baseline import SequentialNavEnv, run_sequential
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
+from rsprior_jax.rundir import atomic_write
 from rsprior_jax.train import chunk_limit, init_args, make_train
 
 FULL = {"batch_sizes": (256, 1024, 4096, 16384), "scan_length": 100, "repeats": 5, "seq_steps": 200,
@@ -587,10 +588,8 @@ def main(argv=None) -> dict:
         "sequential": None, "env": [],
     }
     def save(partial=True):  # the JSON after each section: a bench stopped at its time limit keeps what it measured
-        if args.json:  # written beside, then renamed: a stop while writing leaves the last whole file
-            with open(args.json + ".tmp", "w") as f:
-                json.dump(dict(report, partial=True) if partial else report, f, indent=2)
-            os.replace(args.json + ".tmp", args.json)
+        if args.json:  # through a temporary file: a stop while writing leaves the last whole file
+            atomic_write(args.json, json.dumps(dict(report, partial=True) if partial else report, indent=2))
 
     if "env" in args.sections:
         if not args.no_sequential:
