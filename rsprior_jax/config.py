@@ -96,7 +96,7 @@ class TrainConfig:
     coalesce_wait_steps: int = 50
     """'coalesce' mode: the most lockstep steps a due run waits for the others before the waiting runs update (0: no
     waiting, every due run updates at once, vmapped). A waiting run's steps are not env steps: its budget takes up
-    to this many lockstep steps more per State-Net update (``train.chunk_limit``).
+    to this many lockstep steps more per State-Net update (``schedule.chunk_limit``).
     """
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""

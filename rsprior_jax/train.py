@@ -11,6 +11,7 @@ axis. One lockstep step of every run is:
        states are recomputed (``cache_features``: DDQN updates read the frozen State-Net's
        states from the replay instead of rerunning it on every minibatch).
 
+The State-Net's loss and gradient steps are ``state_learning``'s; when updates happen, ``schedule``'s.
 After each State-Net update the run measures ``DIAGNOSTICS`` on the arena's fixed probe set
 (``probe.probe_dataset``) and, with ``align_states``, folds the Procrustes map of the new states onto
 the old into the State-Net's last layer (``alignment``), so the Q-Net's input stays continuous. The
@@ -30,10 +31,10 @@ only when (in lockstep time). A run that falls due (at the end of one of its ste
 the following lockstep steps its step is computed with the others' and dropped (its envs,
 replay, key, networks, optimisers, counters and log stay exactly as they were; it takes no
 env step and no DDQN update, and its ``env_steps`` does not count them). After each step the
-release rule (``coalesce_release``) decides: the waiting runs are released when the oldest has
+release rule (``schedule.coalesce_release``) decides: the waiting runs are released when the oldest has
 waited ``coalesce_wait_steps`` steps, or when no other run that will fall due later in its
 budget is expected to before that deadline (its remaining episodes to the K-th at its own
-episode rate so far, ``steps_to_due``). Finished runs, runs past ``max_state_updates`` and runs
+episode rate so far, ``schedule.steps_to_due``). Finished runs, runs past ``max_state_updates`` and runs
 far behind so never hold the others. On release all waiting runs update in one vmapped program
 (as "vmap" computes it, with the gradient steps' convolutions as ``conv_impl`` says: "patches"
 makes them a batched matmul) and step again from the next lockstep step. Runs that start
@@ -41,13 +42,12 @@ together with similar episode lengths reach their K-th episodes within a few ste
 other, so most updates become one event. Each run's episode log is that of "vmap" bit for bit;
 "vmap" and "map" differ only by the float reassociation of the vmapped update
 (tests/test_coalesce.py). A run's budget takes up to ``coalesce_wait_steps`` more lockstep
-steps per State-Net update (``chunk_limit``).
+steps per State-Net update (``schedule.chunk_limit``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any, Callable
 
 import jax
@@ -55,14 +55,15 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from rsprior_jax import acting, alignment, buffer, ddqn, priors, probe
+from rsprior_jax import acting, alignment, buffer, ddqn, probe, state_learning
 from rsprior_jax.config import STATE_UPDATED, TrainConfig
+from rsprior_jax.schedule import coalesce_release, may_update, steps_to_due
+from rsprior_jax.state_learning import PRIOR_TERMS
 from rsprior_jax.envs import EnvState, NavEnv, make
-from rsprior_jax.networks import Decoder, QNet, StateNet, pose_features, reconstruction_loss
+from rsprior_jax.networks import Decoder, QNet, StateNet, pose_features
 from rsprior_jax.sim.sensors import LIDAR_MAX_RANGE
 
 LOG_FIELDS = ("return", "length", "reached", "crashed", "env_step")
-PRIOR_TERMS = ("temporal_coherence", "proportionality", "causality", "repeatability", "regularisation", "total")
 # Measured at each State-Net update, per run (RunState.diagnostics, NaN until the first; chunk metrics
 # ["diagnostics"]). Probe states: the State-Net's states of the arena's fixed probe set (probe.probe_dataset).
 #   dynamics_pair_frac, causality_pair_frac: fraction of the eligible pairs in the proportionality/repeatability
@@ -114,52 +115,6 @@ class RunState:
     # [] int32 "coalesce" mode: lockstep steps this run has waited for its pending State-Net update (0 on the
     # step it fell due); -1: none pending (always -1 in the other modes)
     update_wait: jax.Array
-
-
-def state_update_count(config: TrainConfig) -> int:
-    """The most State-Net updates a run can have in its budget (the schedule, without ``max_state_updates``)."""
-    if config.representation not in STATE_UPDATED or config.episodes <= config.random_episodes:
-        return 0
-    return math.ceil((config.episodes - config.random_episodes) / config.state_update_every)
-
-
-def chunk_limit(config: TrainConfig, max_steps: int) -> int:
-    """Chunks that always suffice for the episode budget: episodes end by the step limit at the latest.
-
-    In "coalesce" mode a run also waits up to ``coalesce_wait_steps`` lockstep steps (not env steps) for
-    each of its State-Net updates, so those steps are added for every update of the schedule.
-    """
-    steps = config.episodes / config.num_envs * max_steps
-    if config.state_update_mode == "coalesce":
-        steps += state_update_count(config) * config.coalesce_wait_steps
-    return math.ceil(steps / config.chunk_steps) + 1
-
-
-def steps_to_due(episodes, next_state_update, env_steps):
-    """[R] float32: env steps until each run completes its next K episodes, at the run's own episode rate so
-    far (inf before its first episode)."""
-    gap = (next_state_update - episodes).astype(jnp.float32)
-    rate = episodes.astype(jnp.float32) / jnp.maximum(env_steps, 1).astype(jnp.float32)
-    return jnp.where(episodes > 0, gap / jnp.maximum(rate, 1e-30), jnp.inf)
-
-
-def coalesce_release(due, held, update_wait, later, eta, wait_steps: int):
-    """The "coalesce" release rule over the runs [R] after a lockstep step -> (release [] bool, update_wait [R]).
-
-    due: the run has a pending State-Net update; held: it waited through this step (pending before it);
-    update_wait: the steps each had waited before this step (-1: none pending); later: it will fall due
-    later in its budget (not finished, the next update within the budget and ``max_state_updates``);
-    eta: steps until it does (``steps_to_due``). A due run's wait counts the steps it has waited (0 on the
-    step it fell due). The waiting runs are released, all at once, when the oldest has waited
-    ``wait_steps`` or when no run that will fall due later is expected to do so before that deadline
-    (eta <= wait_steps - oldest wait): so runs that fall due a few steps apart update together, a run far
-    behind (or finished) never holds the others, and no run waits more than ``wait_steps`` steps.
-    """
-    wait = jnp.where(due, jnp.where(held, update_wait + 1, 0), -1)
-    oldest = jnp.max(wait)  # -1: no run due
-    soon = later & (eta <= (wait_steps - oldest).astype(jnp.float32))
-    release = (oldest >= 0) & ((oldest >= wait_steps) | ~jnp.any(soon))
-    return release, jnp.where(release & due, -1, wait).astype(jnp.int32)
 
 
 def init_args(config: TrainConfig, hypers: dict, seed: int) -> tuple:
@@ -437,102 +392,11 @@ def make_train(config: TrainConfig) -> Trainer:
         }
         return run, metrics
 
-    def sample_state_batch(replay, key):
-        """Priors: consecutive replay pairs (first, second); autoencoder: uniform transitions."""
-        if rep == "autoencoder":
-            return buffer.sample(replay, key, config.state_batch_size)
-        return buffer.sample_consecutive(replay, key, config.state_batch_size)
-
-    def state_loss_and_fractions(p, batch, hypers, reg_sum_grad=True):
-        """``state_loss`` -> (loss, (PRIOR_TERMS terms, mask fractions {dynamics_pair_frac, causality_pair_frac})).
-
-        ``reg_sum_grad=False``: the w_reg_sum term is in the value but not in the gradient (the caller adds its
-        gradient with ``priors.add_kernel_sq_sum_grad``).
-        """
-        if rep == "autoencoder":
-            obs = batch["obs"]
-            s = state_net_update.apply(p, obs["camera"], obs["lidar"], batch["target"] if multi else None)
-            recon = decoder.apply({"params": p["decoder"]}, s)
-            loss = reconstruction_loss(recon, obs["camera"], obs["lidar"], LIDAR_MAX_RANGE)
-            nan = jnp.full((), jnp.nan, jnp.float32)  # no pair masks
-            return loss, (
-                {k: loss if k == "total" else jnp.zeros_like(loss) for k in PRIOR_TERMS},
-                {"dynamics_pair_frac": nan, "causality_pair_frac": nan},
-            )
-        first, second = batch
-        valid = ~(first["terminated"] | first["truncated"])
-        tgt = first["target"] if multi else None
-        s, branches = state_net_update.apply(
-            p, first["obs"]["camera"], first["obs"]["lidar"], tgt, return_branches=True
-        )
-        s_next, branches_next = state_net_update.apply(
-            p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt, return_branches=True
-        )
-        tols = priors.pair_thresholds(
-            first["reward"],
-            second["reward"],
-            valid,
-            hypers["dynamics_pair_frac"],
-            hypers["causality_pair_frac"],
-            hypers["reward_change_tol"],
-            hypers["reward_diff_tol"],
-        )
-        pairs = (first["reward"], second["reward"], first["action"], valid, config.prior_kind, *tols)
-        weights = {k: hypers[k] for k in priors.DEFAULT_WEIGHTS}
-        loss, terms = priors.total_loss(priors.prior_losses(s, s_next, *pairs), weights, p)
-
-        # The authors' regularisation scale, and the same priors on each branch's own prediction (both 0 by
-        # default). Where a weight is 0 the updates must be those of the plain method bit for bit. Measured:
-        # w_reg_sum * sum(k^2) in the differentiated loss, with w_reg_sum = 0, changed the updates in the last
-        # bits (presumably XLA combining its gradient with w_reg's, 2 c k + 0 k), so the State-Net update adds the
-        # w_reg_sum gradient itself (priors.add_kernel_sq_sum_grad); the branch priors sit behind a cond.
-        def branch_priors():
-            no_reg = {**weights, "w_reg": jnp.zeros_like(weights["w_reg"])}
-            return sum(
-                priors.total_loss(priors.prior_losses(branches[k], branches_next[k], *pairs), no_reg, {})[0]
-                for k in branches
-            )
-
-        zero = jnp.zeros((), jnp.float32)
-        reg_sum = hypers["w_reg_sum"] * priors.kernel_sq_sum(p)
-        loss = loss + (reg_sum if reg_sum_grad else jax.lax.stop_gradient(reg_sum))
-        loss = loss + jax.lax.cond(hypers["w_branch"] > 0, lambda: hypers["w_branch"] * branch_priors(), lambda: zero)
-        terms["total"] = loss
-        return loss, (terms, priors.mask_fractions(*pairs))
-
-    def state_loss(p, batch, hypers):
-        """The State-Net's training loss on a ``sample_state_batch`` batch -> (loss, PRIOR_TERMS terms)."""
-        loss, (terms, _) = state_loss_and_fractions(p, batch, hypers)
-        return loss, terms
-
-    def state_update_steps(s_params, s_opt, replay, key, hypers):
-        """E gradient steps of the State-Net loss, each on a fresh replay minibatch
-        -> (s_params, s_opt, last step's terms, mask fractions averaged over the steps)."""
-
-        def one(carry, k):
-            p, opt = carry
-            batch = sample_state_batch(replay, k)
-            (_, aux), grads = jax.value_and_grad(state_loss_and_fractions, has_aux=True)(
-                p, batch, hypers, rep != "priors"
-            )
-            if rep == "priors":
-                grads = priors.add_kernel_sq_sum_grad(grads, p, hypers["w_reg_sum"])
-            updates, opt = s_tx.update(grads, opt, p)
-            return (optax.apply_updates(p, updates), opt), aux
-
-        (s_params, s_opt), (terms, fractions) = jax.lax.scan(
-            one, (s_params, s_opt), jax.random.split(key, config.state_update_steps)
-        )
-        return (
-            s_params,
-            s_opt,
-            jax.tree_util.tree_map(lambda t: t[-1], terms),
-            jax.tree_util.tree_map(lambda f: jnp.mean(f, 0), fractions),
-        )
+    learning = state_learning.make_state_learning(config, state_net_update, decoder, s_tx, multi)
 
     def state_update_one(s_params, s_opt, replay, key, hypers):
         """E gradient steps of the State-Net loss, each on a fresh replay minibatch."""
-        return state_update_steps(s_params, s_opt, replay, key, hypers)[:3]
+        return learning.update_steps(s_params, s_opt, replay, key, hypers)[:3]
 
     # The arena's fixed probe set (a constant of the program), read by the diagnostics and the alignment;
     # explored here for the representations with State-Net updates, on first use for the others.
@@ -605,11 +469,9 @@ def make_train(config: TrainConfig) -> Trainer:
 
     def due_runs(runs: RunState):
         """[R] bool: the run has completed its next K episodes (and may still update)."""
-        cap = runs.hypers["max_state_updates"]  # 0: unbounded
-        return (
-            (runs.episodes >= runs.next_state_update)
-            & (runs.next_state_update < config.episodes)
-            & ((cap == 0) | (runs.state_updates.astype(jnp.float32) < cap))
+        cap = runs.hypers["max_state_updates"]
+        return (runs.episodes >= runs.next_state_update) & may_update(
+            runs.next_state_update, runs.state_updates, cap, config.episodes
         )
 
     def state_update_of(runs: RunState, due, vmapped: bool):
@@ -620,7 +482,7 @@ def make_train(config: TrainConfig) -> Trainer:
 
         def steps(s_params, s_opt, replay, key, hypers):
             k_use, k_next = jax.random.split(key)
-            return (*state_update_steps(s_params, s_opt, replay, k_use, hypers), k_next)
+            return (*learning.update_steps(s_params, s_opt, replay, k_use, hypers), k_next)
 
         def finish(s_params, new_params, fractions, q_params, q_target, replay, hypers):
             new_params, diag = after_update(s_params, new_params, fractions, q_params, q_target, replay, hypers)
@@ -714,10 +576,8 @@ def make_train(config: TrainConfig) -> Trainer:
         waited through this step (they are still due: nothing their being due depends on changed)."""
         due = due_runs(runs)
         cap = runs.hypers["max_state_updates"]
-        later = (
-            (runs.episodes < runs.next_state_update)
-            & (runs.next_state_update < config.episodes)
-            & ((cap == 0) | (runs.state_updates.astype(jnp.float32) < cap))
+        later = (runs.episodes < runs.next_state_update) & may_update(
+            runs.next_state_update, runs.state_updates, cap, config.episodes
         )
         eta = steps_to_due(runs.episodes, runs.next_state_update, runs.env_steps)
         release, wait = coalesce_release(due, held, runs.update_wait, later, eta, config.coalesce_wait_steps)
@@ -782,8 +642,8 @@ def make_train(config: TrainConfig) -> Trainer:
         policy_features=features,
         state_net=state_net,
         q_net=q_net,
-        state_loss=state_loss,
-        sample_state_batch=sample_state_batch,
+        state_loss=learning.loss,
+        sample_state_batch=learning.sample_batch,
         state_update=state_update_one,
         refresh_features=refresh_features,
         probe_scores=lambda runs: (probe_set(), probe_scores(runs.s_params))[1],

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from rsprior_jax import config as C
-from rsprior_jax.train import LOG_FIELDS, PRIOR_TERMS, chunk_limit, coalesce_release, init_args, make_train
+from rsprior_jax.schedule import chunk_limit, coalesce_release
+from rsprior_jax.train import LOG_FIELDS, PRIOR_TERMS, init_args, make_train
 
 W = 50
 RUN = dict(num_seeds=3, episodes=12, random_episodes=4, state_update_every=4, chunk_steps=1, coalesce_wait_steps=W)

@@ -9,6 +9,8 @@ import pytest
 @pytest.mark.parametrize("module, forbidden", [
     ("rsprior_jax.train", ("rsprior_jax.drivers", "rsprior_jax.rundir", "rsprior_jax.analysis")),
     ("rsprior_jax.acting", ("rsprior_jax.drivers", "rsprior_jax.train")),
+    ("rsprior_jax.state_learning", ("rsprior_jax.drivers", "rsprior_jax.train")),
+    ("rsprior_jax.schedule", ("rsprior_jax.drivers", "rsprior_jax.train")),
     ("rsprior_jax.policy", ("rsprior_jax.drivers", "rsprior_jax.train", "rsprior_jax.envs")),
     ("rsprior_jax.analysis", ("rsprior_jax.drivers", "rsprior_jax.train", "rsprior_jax.rundir", "jax")),
     ("rsprior_jax.rundir", ("rsprior_jax.drivers",)),

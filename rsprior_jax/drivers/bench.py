@@ -73,7 +73,8 @@ from rsprior_jax import envs
 from rsprior_jax.drivers.baseline import SequentialNavEnv, run_sequential
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
 from rsprior_jax.rundir import atomic_write
-from rsprior_jax.train import chunk_limit, init_args, make_train
+from rsprior_jax.schedule import chunk_limit
+from rsprior_jax.train import init_args, make_train
 
 FULL = {"batch_sizes": (256, 1024, 4096, 16384), "scan_length": 100, "repeats": 5, "seq_steps": 200,
         "preset": "default", "runs": (1, 3, 48, 192), "seq_train_steps": 300, "episodes": None}

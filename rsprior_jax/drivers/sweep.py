@@ -66,7 +66,8 @@ from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import MEMORY_FACTOR, device_budget_bytes, state_bytes
 from rsprior_jax.drivers.sweep_report import CURVE_WINDOW, WINDOW, write_report
 from rsprior_jax.rundir import RunFolderError, TrainingError, atomic_write, restore_checkpoint, summarize_log
-from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, chunk_limit, make_train
+from rsprior_jax.schedule import chunk_limit
+from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, make_train
 
 def parse_grid(text: str | list[str]) -> dict[str, list[float]]:
     """'name=v1,v2 name2=v3' -> {name: [v1, v2], name2: [v3]}; names from ``config.DEFAULT_HYPERS``."""

@@ -1,0 +1,140 @@
+"""The State-Net's own learning: its training minibatch, its loss, and one update's E gradient steps.
+
+``make_state_learning(...)`` -> ``StateLearning``, pure functions of one run's State-Net variables,
+replay and hyperparameters (the trainer vmaps or maps them over runs):
+
+* ``representation="priors"``: pairs of consecutive replay transitions, the reward-shaped (or the
+  original action-matched) prior losses on the State-Net's states of their observations
+  (``priors``), with the method's options: tolerances relative to the batch
+  (``priors.pair_thresholds``), the authors' regularisation scale ``w_reg_sum`` and the priors on
+  each branch's own prediction ``w_branch``;
+* ``representation="autoencoder"``: uniform transitions and the reconstruction loss of State-Net +
+  decoder (the decoder's params live in the State-Net variables as collection ``"decoder"``).
+
+The loss also returns the fraction of the eligible pairs in each mask, which the trainer logs as
+diagnostics of the update (NaN for the autoencoder, which has no pair masks).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from rsprior_jax import buffer, priors
+from rsprior_jax.config import TrainConfig
+from rsprior_jax.networks import Decoder, StateNet, reconstruction_loss
+from rsprior_jax.sim.sensors import LIDAR_MAX_RANGE
+
+PRIOR_TERMS = ("temporal_coherence", "proportionality", "causality", "repeatability", "regularisation", "total")
+
+
+@dataclasses.dataclass(frozen=True)
+class StateLearning:
+    sample_batch: Callable  # (replay, key) -> a State-Net training minibatch
+    loss_and_fractions: Callable  # (params, batch, hypers[, reg_sum_grad]) -> (loss, (terms, fractions))
+    loss: Callable  # (params, batch, hypers) -> (loss, PRIOR_TERMS terms)
+    update_steps: Callable  # (params, opt, replay, key, hypers) -> (params, opt, last terms, mean fractions)
+
+
+def make_state_learning(
+    config: TrainConfig, state_net: StateNet, decoder: Decoder, tx: optax.GradientTransformation, multi: bool
+) -> StateLearning:
+    """The State-Net learning of ``config.representation`` ("priors" or "autoencoder"); `state_net` computes
+    the update's convolutions as ``config.conv_impl`` says, `tx` is the State-Net's optimiser, `multi`: the
+    arena has several targets (the State-Net then also sees the target)."""
+    rep = config.representation
+
+    def sample_batch(replay, key):
+        """Priors: consecutive replay pairs (first, second); autoencoder: uniform transitions."""
+        if rep == "autoencoder":
+            return buffer.sample(replay, key, config.state_batch_size)
+        return buffer.sample_consecutive(replay, key, config.state_batch_size)
+
+    def loss_and_fractions(p, batch, hypers, reg_sum_grad=True):
+        """The loss -> (loss, (PRIOR_TERMS terms, mask fractions {dynamics_pair_frac, causality_pair_frac})).
+
+        ``reg_sum_grad=False``: the w_reg_sum term is in the value but not in the gradient (the caller adds its
+        gradient with ``priors.add_kernel_sq_sum_grad``).
+        """
+        if rep == "autoencoder":
+            obs = batch["obs"]
+            s = state_net.apply(p, obs["camera"], obs["lidar"], batch["target"] if multi else None)
+            recon = decoder.apply({"params": p["decoder"]}, s)
+            loss = reconstruction_loss(recon, obs["camera"], obs["lidar"], LIDAR_MAX_RANGE)
+            nan = jnp.full((), jnp.nan, jnp.float32)  # no pair masks
+            return loss, (
+                {k: loss if k == "total" else jnp.zeros_like(loss) for k in PRIOR_TERMS},
+                {"dynamics_pair_frac": nan, "causality_pair_frac": nan},
+            )
+        first, second = batch
+        valid = ~(first["terminated"] | first["truncated"])
+        tgt = first["target"] if multi else None
+        s, branches = state_net.apply(p, first["obs"]["camera"], first["obs"]["lidar"], tgt, return_branches=True)
+        s_next, branches_next = state_net.apply(
+            p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt, return_branches=True
+        )
+        tols = priors.pair_thresholds(
+            first["reward"],
+            second["reward"],
+            valid,
+            hypers["dynamics_pair_frac"],
+            hypers["causality_pair_frac"],
+            hypers["reward_change_tol"],
+            hypers["reward_diff_tol"],
+        )
+        pairs = (first["reward"], second["reward"], first["action"], valid, config.prior_kind, *tols)
+        weights = {k: hypers[k] for k in priors.DEFAULT_WEIGHTS}
+        loss, terms = priors.total_loss(priors.prior_losses(s, s_next, *pairs), weights, p)
+
+        # The authors' regularisation scale, and the same priors on each branch's own prediction (both 0 by
+        # default). Where a weight is 0 the updates must be those of the plain method bit for bit. Measured:
+        # w_reg_sum * sum(k^2) in the differentiated loss, with w_reg_sum = 0, changed the updates in the last
+        # bits (presumably XLA combining its gradient with w_reg's, 2 c k + 0 k), so the State-Net update adds the
+        # w_reg_sum gradient itself (priors.add_kernel_sq_sum_grad); the branch priors sit behind a cond.
+        def branch_priors():
+            no_reg = {**weights, "w_reg": jnp.zeros_like(weights["w_reg"])}
+            return sum(
+                priors.total_loss(priors.prior_losses(branches[k], branches_next[k], *pairs), no_reg, {})[0]
+                for k in branches
+            )
+
+        zero = jnp.zeros((), jnp.float32)
+        reg_sum = hypers["w_reg_sum"] * priors.kernel_sq_sum(p)
+        loss = loss + (reg_sum if reg_sum_grad else jax.lax.stop_gradient(reg_sum))
+        loss = loss + jax.lax.cond(hypers["w_branch"] > 0, lambda: hypers["w_branch"] * branch_priors(), lambda: zero)
+        terms["total"] = loss
+        return loss, (terms, priors.mask_fractions(*pairs))
+
+    def loss(p, batch, hypers):
+        """The State-Net's training loss on a ``sample_batch`` batch -> (loss, PRIOR_TERMS terms)."""
+        value, (terms, _) = loss_and_fractions(p, batch, hypers)
+        return value, terms
+
+    def update_steps(params, opt, replay, key, hypers):
+        """E gradient steps of the loss, each on a fresh replay minibatch
+        -> (params, opt, last step's terms, mask fractions averaged over the steps)."""
+
+        def one(carry, k):
+            p, o = carry
+            batch = sample_batch(replay, k)
+            (_, aux), grads = jax.value_and_grad(loss_and_fractions, has_aux=True)(p, batch, hypers, rep != "priors")
+            if rep == "priors":
+                grads = priors.add_kernel_sq_sum_grad(grads, p, hypers["w_reg_sum"])
+            updates, o = tx.update(grads, o, p)
+            return (optax.apply_updates(p, updates), o), aux
+
+        (params, opt), (terms, fractions) = jax.lax.scan(
+            one, (params, opt), jax.random.split(key, config.state_update_steps)
+        )
+        return (
+            params,
+            opt,
+            jax.tree_util.tree_map(lambda t: t[-1], terms),
+            jax.tree_util.tree_map(lambda f: jnp.mean(f, 0), fractions),
+        )
+
+    return StateLearning(sample_batch, loss_and_fractions, loss, update_steps)
