@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from rsprior_jax import envs  # noqa: E402
-from rsprior_jax.drivers.bench import versions  # noqa: E402
+from rsprior_jax.drivers.measure import versions  # noqa: E402
 from rsprior_jax.rundir import atomic_write  # noqa: E402
 
 RAYCASTS = ("mjx", "boxes")

@@ -51,17 +51,9 @@ kernels (device ops; on a CPU, the XLA ops of its worker threads) are ranked by 
 from __future__ import annotations
 
 import argparse
-import collections
 import datetime
-import glob
-import gzip
-import importlib.metadata
 import json
 import os
-import platform
-import re
-import shutil
-import statistics
 import sys
 import time
 
@@ -71,7 +63,10 @@ import numpy as np
 from rsprior_jax import config as C
 from rsprior_jax import envs
 from rsprior_jax.drivers.baseline import SequentialNavEnv, run_sequential
+from rsprior_jax.drivers.bench_profile import bench_profile, hlo_ops, top_kernels  # noqa: F401 (bench.top_kernels)
+from rsprior_jax.drivers.bench_state_update import bench_state_update, check_state_update
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
+from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, program_memory, rates_of, versions
 from rsprior_jax.rundir import atomic_write
 from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.train import init_args, make_train
@@ -82,31 +77,6 @@ QUICK = {"batch_sizes": (8, 32), "scan_length": 10, "repeats": 2, "seq_steps": 2
          "preset": "tiny", "runs": (1, 2), "seq_train_steps": 40, "episodes": None}
 SECTIONS = ("env", "train", "runs", "seq_train", "state_update", "profile")
 DEFAULT_SECTIONS = ("env", "train", "runs", "seq_train", "state_update")
-WARMUP_RUNS = 2
-
-
-def _rates(times, n_steps) -> dict:
-    """Wall times [s] of runs of `n_steps` env steps -> steps/s median, min, max."""
-    rates = [n_steps / t for t in times]
-    return {"median": statistics.median(rates), "min": min(rates), "max": max(rates)}
-
-
-def versions() -> dict:
-    """Python and the versions of the packages a measurement depends on."""
-    out = {"python": platform.python_version()}
-    for pkg in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy"):
-        try:
-            out[pkg] = importlib.metadata.version(pkg)
-        except importlib.metadata.PackageNotFoundError:
-            out[pkg] = None
-    return out
-
-
-def device_info() -> dict:
-    dev = jax.devices()[0]
-    return {"platform": dev.platform, "device_kind": dev.device_kind, "device_count": jax.device_count(),
-            "host": platform.node(), "host_cpus": os.cpu_count(),
-            "host_processor": platform.processor() or platform.machine()}
 
 
 def env_chunk(env, batch_size: int, scan_length: int, step_kind: str = "batch"):
@@ -144,7 +114,7 @@ def bench_env(env, batch_size: int, scan_length: int, repeats: int, warmup: int 
         raise RuntimeError(f"non-finite robot poses after the {env.config.physics} benchmark at batch {batch_size}.")
     return {"physics": env.config.physics, "step": step_kind, "batch_size": batch_size, "scan_length": scan_length,
             "env_steps_per_run": batch_size * scan_length, "compile_s": compile_s, "warmup_runs": warmup,
-            "times_s": times, "steps_per_s": _rates(times, batch_size * scan_length)}
+            "times_s": times, "steps_per_s": rates_of(times, batch_size * scan_length)}
 
 
 def bench_sequential(env_name: str, steps: int, repeats: int, seed: int = 0, **overrides) -> dict:
@@ -156,16 +126,7 @@ def bench_sequential(env_name: str, steps: int, repeats: int, seed: int = 0, **o
     rates = [run_sequential(env, policy, steps, seed=seed + 1 + i) for i in range(repeats)]
     times = [steps / r for r in rates]
     return {"backend": "mujoco CPU (mj_step, mj_ray per beam/pixel)", "steps_per_run": steps,
-            "times_s": times, "steps_per_s": _rates(times, steps)}
-
-
-def _memory_analysis(compiled) -> dict:
-    try:
-        m = compiled.memory_analysis()
-    except Exception:  # not every backend reports it
-        return {}
-    return {k: int(getattr(m, k)) for k in ("argument_size_in_bytes", "output_size_in_bytes", "temp_size_in_bytes",
-                                             "generated_code_size_in_bytes") if hasattr(m, k)}
+            "times_s": times, "steps_per_s": rates_of(times, steps)}
 
 
 def bench_train(config, seed: int = 0, warmup_chunks: int = WARMUP_RUNS) -> dict:
@@ -192,215 +153,12 @@ def bench_train(config, seed: int = 0, warmup_chunks: int = WARMUP_RUNS) -> dict
             "compile_s": compile_s, "wall_s": wall, "chunks": len(times), "chunk_s_total": sum(times),
             "env_steps": steps_per_chunk * len(times),
             "amortised_steps_per_s": steps_per_chunk * len(times) / sum(times),
-            "steady_steps_per_s": _rates(steady, steps_per_chunk),
+            "steady_steps_per_s": rates_of(steady, steps_per_chunk),
             "mean_episode_length": float(lengths[lengths > 0].mean()),
             "runs_per_s": R / wall, "runs_per_s_excluding_compile": R / sum(times),
-            "peak_bytes_in_use": stats.get("peak_bytes_in_use"), "memory_analysis": _memory_analysis(compiled),
+            "peak_bytes_in_use": stats.get("peak_bytes_in_use"), "memory_analysis": program_memory(compiled),
             "state_updates": np.asarray(runs.state_updates).tolist(),
             "finished": bool(int(np.asarray(runs.episodes).min()) >= config.episodes)}
-
-
-def _timed(fn, *args, repeats: int, warmup: int = WARMUP_RUNS) -> dict:
-    """Compile ``fn`` for ``args`` (timed), run it ``warmup`` times, then time ``repeats`` calls."""
-    t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    compile_s = time.perf_counter() - t0
-    for _ in range(warmup):
-        jax.block_until_ready(compiled(*args))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        times.append(time.perf_counter() - t0)
-    return {"compile_s": compile_s, "median_s": statistics.median(times), "min_s": min(times), "max_s": max(times)}
-
-
-def _check_state_update(config):
-    if config.representation not in C.STATE_UPDATED:
-        raise ValueError(f"the state_update section needs a State-Net with its own updates "
-                         f"({', '.join(C.STATE_UPDATED)}); representation={config.representation!r} has none.")
-
-
-def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | None = None,
-                       on_part=None) -> dict:
-    """One State-Net update event of the preset, its parts timed apart (see the module doc).
-    ``on_part(res)``, if given, gets the result so far after the parts and after each mode's training."""
-    _check_state_update(config)
-    trainer = make_train(config)
-    R = config.num_seeds
-    runs = trainer.init(*init_args(config, C.hypers(), seed))
-    first_update = lambda runs: int(np.asarray(runs.state_updates).min()) >= 1
-    trained = run_chunks(trainer.chunk, runs, signals=False, done=first_update,
-                         limit=chunk_limit(config, trainer.env.config.max_steps))
-    runs, chunks = trained.runs, trained.chunk
-    args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
-    first = jax.tree_util.tree_map(lambda x: x[0], args)
-    one = trainer.state_update
-    res = {"num_runs": R, "state_update_steps": config.state_update_steps, "state_batch_size": config.state_batch_size,
-           "replay_transitions": config.num_envs * config.buffer_capacity,
-           "refresh_batch_size": config.refresh_batch_size,
-           "chunks_before": chunks, "first_update_reached": bool(int(np.asarray(runs.state_updates).min()) >= 1),
-           "one_run": _timed(one, *first, repeats=repeats),
-           "in_turn": _timed(lambda *a: jax.lax.map(lambda t: one(*t), a), *args, repeats=repeats),
-           "at_once": _timed(jax.vmap(one), *args, repeats=repeats)}
-    if config.cache_features:
-        res["refresh"] = _timed(trainer.refresh_features, first[0], first[2], repeats=repeats)
-    res["at_once_over_in_turn"] = res["at_once"]["median_s"] / res["in_turn"]["median_s"]
-    res["device"] = device_info()
-    del trained, runs, args, first  # the replays of R runs: free them before the trainings below
-    report_part = on_part or (lambda _res: None)
-    report_part(dict(res, modes={}))
-    res["modes"] = bench_state_update_modes(config, seed=seed, repeats=min(repeats, 3), episodes=episodes,
-                                            on_mode=lambda done: report_part(dict(res, modes=done)))
-    base = res["modes"]["map"]["amortised_env_steps_per_s"]["median"]
-    for m in res["modes"].values():
-        m["speedup_vs_map"] = m["amortised_env_steps_per_s"]["median"] / base
-    return res
-
-
-CONTAINERS = ("while", "cond", "call", "conditional")
-
-
-def hlo_ops(hlo_text: str) -> dict:
-    """{instruction name: its JAX op name (``metadata op_name``)} of an optimised HLO module's text, each name also
-    with '.' as '_' (how GPU kernels of fusions are named)."""
-    out = {}
-    for m in re.finditer(r"^\s*(?:ROOT )?%?([\w.\-]+) = [^\n]*?metadata=\{[^}\n]*?op_name=\"([^\"]+)\"", hlo_text,
-                         re.MULTILINE):
-        out[m.group(1)] = out[m.group(1).replace(".", "_")] = m.group(2)
-    return out
-
-
-def top_kernels(trace_dir: str, top: int = 15, ops: dict | None = None) -> dict:
-    """The kernels of the Perfetto trace under `trace_dir`, ranked by total time.
-
-    Kernels: the complete events of device processes ("/device:..."); where there are none (a CPU
-    backend), those of the host's non-Python threads (the XLA ops), less the executor's own wrapper
-    events (C++ names, "A::B"). Returns {"source", "total_ms", "top": [{name, op, total_ms, count, share,
-    container}]}; ``op``: the JAX op the kernel came from (`ops`, ``hlo_ops`` of the compiled program), ``share``
-    of the ranked events' total, ``container`` for while/cond/call ops, whose time includes their bodies' ops
-    (also listed on their own).
-    """
-    files = glob.glob(os.path.join(trace_dir, "**", "*.trace.json.gz"), recursive=True)
-    if not files:
-        raise FileNotFoundError(f"no Perfetto trace (*.trace.json.gz) under {trace_dir}")
-    with gzip.open(max(files, key=os.path.getmtime), "rt") as f:
-        data = json.load(f)
-    events = data["traceEvents"] if isinstance(data, dict) else data
-    meta = lambda kind: {(e["pid"], e.get("tid")) if kind == "thread_name" else e["pid"]: e["args"]["name"]
-                         for e in events if e.get("ph") == "M" and e.get("name") == kind}
-    procs, threads = meta("process_name"), meta("thread_name")
-    complete = [e for e in events if e.get("ph") == "X"]
-    device = [e for e in complete if str(procs.get(e["pid"], "")).startswith("/device:")]
-    if device:
-        kernels, source = device, "device"
-    else:
-        kernels = [e for e in complete if threads.get((e["pid"], e.get("tid"))) != "python" and "::" not in e["name"]]
-        source = "host threads"
-    total, count = collections.Counter(), collections.Counter()
-    for e in kernels:
-        total[e["name"]] += e.get("dur", 0) / 1e3
-        count[e["name"]] += 1
-    ranked = sum(total.values())
-    ops = ops or {}
-    rows = [{"name": name, "op": ops.get(name.removeprefix("end: ")), "total_ms": ms, "count": count[name],
-             "share": ms / ranked if ranked else None, "container": name.split(".")[0] in CONTAINERS}
-            for name, ms in total.most_common(top)]
-    return {"source": source, "total_ms": ranked, "top": rows}
-
-
-def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chunks: int = WARMUP_RUNS) -> dict:
-    """A profiler trace of one training chunk without and one with a State-Net update (see the module doc)."""
-    if os.path.isdir(out_dir) and os.listdir(out_dir):
-        if not glob.glob(os.path.join(out_dir, "*", "plugins", "profile")):
-            raise ValueError(f"--profile-dir {out_dir} holds files other than traces of this benchmark; "
-                             "name an empty or new folder.")
-        shutil.rmtree(out_dir)
-    trainer = make_train(config)
-    runs = trainer.init(*init_args(config, C.hypers(), seed))
-    compiled = trainer.chunk.lower(runs).compile()
-    ops = hlo_ops(compiled.as_text())
-    limit = chunk_limit(config, trainer.env.config.max_steps)
-    done = budget_reached(config.episodes)
-    for _ in range(warmup_chunks):
-        runs, metrics = compiled(runs)
-        jax.block_until_ready(metrics)
-    kept, chunk = {}, warmup_chunks
-    while len(kept) < 2 and chunk < limit and not done(runs):
-        chunk += 1
-        before = int(np.asarray(runs.state_updates).sum())
-        where = os.path.join(out_dir, f"chunk_{chunk:04d}")
-        with jax.profiler.trace(where, create_perfetto_trace=True):
-            t0 = time.perf_counter()
-            runs, metrics = compiled(runs)
-            jax.block_until_ready(metrics)
-            seconds = time.perf_counter() - t0
-        kind = "with_update" if int(np.asarray(runs.state_updates).sum()) > before else "without_update"
-        if kind in kept:
-            shutil.rmtree(where)
-            continue
-        kept[kind] = {"chunk": chunk, "chunk_s": seconds, "trace_dir": where, **top_kernels(where, top, ops)}
-    return {"num_runs": config.num_seeds, "chunk_steps": config.chunk_steps, "num_envs": config.num_envs,
-            "warmup_chunks": warmup_chunks, **kept}
-
-
-UPDATE_MODES = ("map", "vmap", "coalesce")
-
-
-def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: int | None = None,
-                             modes=UPDATE_MODES, warmup_chunks: int = WARMUP_RUNS, on_mode=None) -> dict:
-    """The same short training under each ``state_update_mode``, side by side (see the module doc).
-    ``on_mode(out)``, if given, gets the modes measured so far after each one."""
-    if episodes is None:  # through the schedule's first two State-Net updates
-        episodes = min(config.episodes, config.random_episodes + 2 * config.state_update_every)
-    out = {}
-    for mode in modes:
-        cfg = config.replace(state_update_mode=mode, episodes=episodes).validate()
-        trainer = make_train(cfg)
-        init = lambda: trainer.init(*init_args(cfg, C.hypers(), seed))
-        t0 = time.perf_counter()
-        compiled = trainer.chunk.lower(init()).compile()
-        compile_s = time.perf_counter() - t0
-        runs = init()
-        for _ in range(warmup_chunks):
-            runs = jax.block_until_ready(compiled(runs)[0])
-        trainings = []
-        for _ in range(repeats):
-            runs = jax.block_until_ready(init())
-            chunks, last = [], [np.asarray(runs.state_updates)]  # (seconds, State-Net updates in the chunk)
-
-            def on_chunk(_i, new, _m, seconds):
-                updates = np.asarray(new.state_updates)
-                chunks.append((seconds, int((updates - last[0]).sum())))
-                last[0] = updates
-
-            runs = run_chunks(compiled, runs, on_chunk, signals=False, done=budget_reached(cfg.episodes),
-                              limit=chunk_limit(cfg, trainer.env.config.max_steps)).runs
-            env_steps = int(np.asarray(runs.env_steps).sum()) * cfg.num_envs
-            total = sum(t for t, _ in chunks)
-            with_update = [t for t, n in chunks if n]
-            without = [t for t, n in chunks if not n]
-            trainings.append({
-                "chunks": len(chunks), "chunk_s_total": total, "env_steps": env_steps,
-                "lockstep_env_slots": len(chunks) * cfg.chunk_steps * cfg.num_envs * cfg.num_seeds,
-                "amortised_env_steps_per_s": env_steps / total,
-                "chunks_with_update": len(with_update), "updates_per_chunk_with_update": [n for _, n in chunks if n],
-                "chunk_with_update_median_s": statistics.median(with_update) if with_update else None,
-                "chunk_without_update_median_s": statistics.median(without) if without else None,
-                "episodes": np.asarray(runs.episodes).tolist(),
-                "state_updates": np.asarray(runs.state_updates).tolist(),
-                "run_env_steps": np.asarray(runs.env_steps).tolist()})
-        rates = [t["amortised_env_steps_per_s"] for t in trainings]
-        out[mode] = {"state_update_mode": mode, "num_runs": cfg.num_seeds, "num_envs": cfg.num_envs,
-                     "episodes": episodes, "chunk_steps": cfg.chunk_steps, "conv_impl": cfg.conv_impl,
-                     "coalesce_wait_steps": cfg.coalesce_wait_steps if mode == "coalesce" else None,
-                     "compile_s": compile_s, "warmup_chunks": warmup_chunks,
-                     "amortised_env_steps_per_s": {"median": statistics.median(rates), "min": min(rates),
-                                                   "max": max(rates)},
-                     "trainings": trainings}
-        if on_mode:
-            on_mode(dict(out))
-    return out
 
 
 def bench_sequential_train(config, steps: int, seed: int = 0, episode_length: float | None = None) -> dict:
@@ -618,7 +376,7 @@ def main(argv=None) -> dict:
         tcfg, _ = C.build(args.preset, env=args.env, set=fields, env_set=overrides)
         if "state_update" in args.sections:  # refused before the other sections spend their time
             try:
-                _check_state_update(tcfg)
+                check_state_update(tcfg)
             except ValueError as e:
                 print(f"error: {e}", file=sys.stderr)
                 raise SystemExit(2)

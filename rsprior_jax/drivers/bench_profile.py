@@ -1,0 +1,107 @@
+"""The profile section (``bench --sections profile``; bench.py's module doc): Perfetto traces of one
+training chunk without and one with a State-Net update, and their kernels ranked by time."""
+
+from __future__ import annotations
+
+import collections
+import glob
+import gzip
+import json
+import os
+import re
+import shutil
+import time
+
+import jax
+import numpy as np
+
+from rsprior_jax import config as C
+from rsprior_jax.drivers.loop import budget_reached
+from rsprior_jax.drivers.measure import WARMUP_RUNS
+from rsprior_jax.schedule import chunk_limit
+from rsprior_jax.train import init_args, make_train
+
+CONTAINERS = ("while", "cond", "call", "conditional")
+
+
+def hlo_ops(hlo_text: str) -> dict:
+    """{instruction name: its JAX op name (``metadata op_name``)} of an optimised HLO module's text, each name also
+    with '.' as '_' (how GPU kernels of fusions are named)."""
+    out = {}
+    for m in re.finditer(r"^\s*(?:ROOT )?%?([\w.\-]+) = [^\n]*?metadata=\{[^}\n]*?op_name=\"([^\"]+)\"", hlo_text,
+                         re.MULTILINE):
+        out[m.group(1)] = out[m.group(1).replace(".", "_")] = m.group(2)
+    return out
+
+
+def top_kernels(trace_dir: str, top: int = 15, ops: dict | None = None) -> dict:
+    """The kernels of the Perfetto trace under `trace_dir`, ranked by total time.
+
+    Kernels: the complete events of device processes ("/device:..."); where there are none (a CPU
+    backend), those of the host's non-Python threads (the XLA ops), less the executor's own wrapper
+    events (C++ names, "A::B"). Returns {"source", "total_ms", "top": [{name, op, total_ms, count, share,
+    container}]}; ``op``: the JAX op the kernel came from (`ops`, ``hlo_ops`` of the compiled program), ``share``
+    of the ranked events' total, ``container`` for while/cond/call ops, whose time includes their bodies' ops
+    (also listed on their own).
+    """
+    files = glob.glob(os.path.join(trace_dir, "**", "*.trace.json.gz"), recursive=True)
+    if not files:
+        raise FileNotFoundError(f"no Perfetto trace (*.trace.json.gz) under {trace_dir}")
+    with gzip.open(max(files, key=os.path.getmtime), "rt") as f:
+        data = json.load(f)
+    events = data["traceEvents"] if isinstance(data, dict) else data
+    meta = lambda kind: {(e["pid"], e.get("tid")) if kind == "thread_name" else e["pid"]: e["args"]["name"]
+                         for e in events if e.get("ph") == "M" and e.get("name") == kind}
+    procs, threads = meta("process_name"), meta("thread_name")
+    complete = [e for e in events if e.get("ph") == "X"]
+    device = [e for e in complete if str(procs.get(e["pid"], "")).startswith("/device:")]
+    if device:
+        kernels, source = device, "device"
+    else:
+        kernels = [e for e in complete if threads.get((e["pid"], e.get("tid"))) != "python" and "::" not in e["name"]]
+        source = "host threads"
+    total, count = collections.Counter(), collections.Counter()
+    for e in kernels:
+        total[e["name"]] += e.get("dur", 0) / 1e3
+        count[e["name"]] += 1
+    ranked = sum(total.values())
+    ops = ops or {}
+    rows = [{"name": name, "op": ops.get(name.removeprefix("end: ")), "total_ms": ms, "count": count[name],
+             "share": ms / ranked if ranked else None, "container": name.split(".")[0] in CONTAINERS}
+            for name, ms in total.most_common(top)]
+    return {"source": source, "total_ms": ranked, "top": rows}
+
+
+def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chunks: int = WARMUP_RUNS) -> dict:
+    """A profiler trace of one training chunk without and one with a State-Net update (see the module doc)."""
+    if os.path.isdir(out_dir) and os.listdir(out_dir):
+        if not glob.glob(os.path.join(out_dir, "*", "plugins", "profile")):
+            raise ValueError(f"--profile-dir {out_dir} holds files other than traces of this benchmark; "
+                             "name an empty or new folder.")
+        shutil.rmtree(out_dir)
+    trainer = make_train(config)
+    runs = trainer.init(*init_args(config, C.hypers(), seed))
+    compiled = trainer.chunk.lower(runs).compile()
+    ops = hlo_ops(compiled.as_text())
+    limit = chunk_limit(config, trainer.env.config.max_steps)
+    done = budget_reached(config.episodes)
+    for _ in range(warmup_chunks):
+        runs, metrics = compiled(runs)
+        jax.block_until_ready(metrics)
+    kept, chunk = {}, warmup_chunks
+    while len(kept) < 2 and chunk < limit and not done(runs):
+        chunk += 1
+        before = int(np.asarray(runs.state_updates).sum())
+        where = os.path.join(out_dir, f"chunk_{chunk:04d}")
+        with jax.profiler.trace(where, create_perfetto_trace=True):
+            t0 = time.perf_counter()
+            runs, metrics = compiled(runs)
+            jax.block_until_ready(metrics)
+            seconds = time.perf_counter() - t0
+        kind = "with_update" if int(np.asarray(runs.state_updates).sum()) > before else "without_update"
+        if kind in kept:
+            shutil.rmtree(where)
+            continue
+        kept[kind] = {"chunk": chunk, "chunk_s": seconds, "trace_dir": where, **top_kernels(where, top, ops)}
+    return {"num_runs": config.num_seeds, "chunk_steps": config.chunk_steps, "num_envs": config.num_envs,
+            "warmup_chunks": warmup_chunks, **kept}

@@ -1,0 +1,114 @@
+"""The State-Net update benchmark (``bench --sections state_update``; bench.py's module doc): one update
+event timed apart, then the same short training under each ``state_update_mode``, side by side."""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import jax
+import numpy as np
+
+from rsprior_jax import config as C
+from rsprior_jax.drivers.loop import budget_reached, run_chunks
+from rsprior_jax.drivers.measure import WARMUP_RUNS, timed_call, device_info
+from rsprior_jax.schedule import chunk_limit
+from rsprior_jax.train import init_args, make_train
+
+def check_state_update(config):
+    if config.representation not in C.STATE_UPDATED:
+        raise ValueError(f"the state_update section needs a State-Net with its own updates "
+                         f"({', '.join(C.STATE_UPDATED)}); representation={config.representation!r} has none.")
+
+
+def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | None = None,
+                       on_part=None) -> dict:
+    """One State-Net update event of the preset, its parts timed apart (see the module doc).
+    ``on_part(res)``, if given, gets the result so far after the parts and after each mode's training."""
+    check_state_update(config)
+    trainer = make_train(config)
+    R = config.num_seeds
+    runs = trainer.init(*init_args(config, C.hypers(), seed))
+    first_update = lambda runs: int(np.asarray(runs.state_updates).min()) >= 1
+    trained = run_chunks(trainer.chunk, runs, signals=False, done=first_update,
+                         limit=chunk_limit(config, trainer.env.config.max_steps))
+    runs, chunks = trained.runs, trained.chunk
+    args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
+    first = jax.tree_util.tree_map(lambda x: x[0], args)
+    one = trainer.state_update
+    res = {"num_runs": R, "state_update_steps": config.state_update_steps, "state_batch_size": config.state_batch_size,
+           "replay_transitions": config.num_envs * config.buffer_capacity,
+           "refresh_batch_size": config.refresh_batch_size,
+           "chunks_before": chunks, "first_update_reached": bool(int(np.asarray(runs.state_updates).min()) >= 1),
+           "one_run": timed_call(one, *first, repeats=repeats),
+           "in_turn": timed_call(lambda *a: jax.lax.map(lambda t: one(*t), a), *args, repeats=repeats),
+           "at_once": timed_call(jax.vmap(one), *args, repeats=repeats)}
+    if config.cache_features:
+        res["refresh"] = timed_call(trainer.refresh_features, first[0], first[2], repeats=repeats)
+    res["at_once_over_in_turn"] = res["at_once"]["median_s"] / res["in_turn"]["median_s"]
+    res["device"] = device_info()
+    del trained, runs, args, first  # the replays of R runs: free them before the trainings below
+    report_part = on_part or (lambda _res: None)
+    report_part(dict(res, modes={}))
+    res["modes"] = bench_state_update_modes(config, seed=seed, repeats=min(repeats, 3), episodes=episodes,
+                                            on_mode=lambda done: report_part(dict(res, modes=done)))
+    base = res["modes"]["map"]["amortised_env_steps_per_s"]["median"]
+    for m in res["modes"].values():
+        m["speedup_vs_map"] = m["amortised_env_steps_per_s"]["median"] / base
+    return res
+
+
+def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: int | None = None,
+                             modes=C.STATE_UPDATE_MODES, warmup_chunks: int = WARMUP_RUNS, on_mode=None) -> dict:
+    """The same short training under each ``state_update_mode``, side by side (see the module doc).
+    ``on_mode(out)``, if given, gets the modes measured so far after each one."""
+    if episodes is None:  # through the schedule's first two State-Net updates
+        episodes = min(config.episodes, config.random_episodes + 2 * config.state_update_every)
+    out = {}
+    for mode in modes:
+        cfg = config.replace(state_update_mode=mode, episodes=episodes).validate()
+        trainer = make_train(cfg)
+        init = lambda: trainer.init(*init_args(cfg, C.hypers(), seed))
+        t0 = time.perf_counter()
+        compiled = trainer.chunk.lower(init()).compile()
+        compile_s = time.perf_counter() - t0
+        runs = init()
+        for _ in range(warmup_chunks):
+            runs = jax.block_until_ready(compiled(runs)[0])
+        trainings = []
+        for _ in range(repeats):
+            runs = jax.block_until_ready(init())
+            chunks, last = [], [np.asarray(runs.state_updates)]  # (seconds, State-Net updates in the chunk)
+
+            def on_chunk(_i, new, _m, seconds):
+                updates = np.asarray(new.state_updates)
+                chunks.append((seconds, int((updates - last[0]).sum())))
+                last[0] = updates
+
+            runs = run_chunks(compiled, runs, on_chunk, signals=False, done=budget_reached(cfg.episodes),
+                              limit=chunk_limit(cfg, trainer.env.config.max_steps)).runs
+            env_steps = int(np.asarray(runs.env_steps).sum()) * cfg.num_envs
+            total = sum(t for t, _ in chunks)
+            with_update = [t for t, n in chunks if n]
+            without = [t for t, n in chunks if not n]
+            trainings.append({
+                "chunks": len(chunks), "chunk_s_total": total, "env_steps": env_steps,
+                "lockstep_env_slots": len(chunks) * cfg.chunk_steps * cfg.num_envs * cfg.num_seeds,
+                "amortised_env_steps_per_s": env_steps / total,
+                "chunks_with_update": len(with_update), "updates_per_chunk_with_update": [n for _, n in chunks if n],
+                "chunk_with_update_median_s": statistics.median(with_update) if with_update else None,
+                "chunk_without_update_median_s": statistics.median(without) if without else None,
+                "episodes": np.asarray(runs.episodes).tolist(),
+                "state_updates": np.asarray(runs.state_updates).tolist(),
+                "run_env_steps": np.asarray(runs.env_steps).tolist()})
+        rates = [t["amortised_env_steps_per_s"] for t in trainings]
+        out[mode] = {"state_update_mode": mode, "num_runs": cfg.num_seeds, "num_envs": cfg.num_envs,
+                     "episodes": episodes, "chunk_steps": cfg.chunk_steps, "conv_impl": cfg.conv_impl,
+                     "coalesce_wait_steps": cfg.coalesce_wait_steps if mode == "coalesce" else None,
+                     "compile_s": compile_s, "warmup_chunks": warmup_chunks,
+                     "amortised_env_steps_per_s": {"median": statistics.median(rates), "min": min(rates),
+                                                   "max": max(rates)},
+                     "trainings": trainings}
+        if on_mode:
+            on_mode(dict(out))
+    return out

@@ -1,0 +1,62 @@
+"""What every benchmark section shares: warm-up count, rates, the device and package versions, timing
+of one compiled function, the compiled program's memory."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import os
+import platform
+import statistics
+import time
+
+import jax
+
+WARMUP_RUNS = 2
+
+
+def rates_of(times, n_steps) -> dict:
+    """Wall times [s] of runs of `n_steps` env steps -> steps/s median, min, max."""
+    rates = [n_steps / t for t in times]
+    return {"median": statistics.median(rates), "min": min(rates), "max": max(rates)}
+
+
+def versions() -> dict:
+    """Python and the versions of the packages a measurement depends on."""
+    out = {"python": platform.python_version()}
+    for pkg in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy"):
+        try:
+            out[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def device_info() -> dict:
+    dev = jax.devices()[0]
+    return {"platform": dev.platform, "device_kind": dev.device_kind, "device_count": jax.device_count(),
+            "host": platform.node(), "host_cpus": os.cpu_count(),
+            "host_processor": platform.processor() or platform.machine()}
+
+
+def program_memory(compiled) -> dict:
+    try:
+        m = compiled.memory_analysis()
+    except Exception:  # not every backend reports it
+        return {}
+    return {k: int(getattr(m, k)) for k in ("argument_size_in_bytes", "output_size_in_bytes", "temp_size_in_bytes",
+                                             "generated_code_size_in_bytes") if hasattr(m, k)}
+
+
+def timed_call(fn, *args, repeats: int, warmup: int = WARMUP_RUNS) -> dict:
+    """Compile ``fn`` for ``args`` (timed), run it ``warmup`` times, then time ``repeats`` calls."""
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    for _ in range(warmup):
+        jax.block_until_ready(compiled(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        times.append(time.perf_counter() - t0)
+    return {"compile_s": compile_s, "median_s": statistics.median(times), "min_s": min(times), "max_s": max(times)}
