@@ -1,12 +1,20 @@
 #!/usr/bin/env bash
-# One GPU, one call (under 10 minutes): the measurements of the performance targets (BENCHMARKS.md),
-# each a bench process of its own, one after another so none shares the card with another:
-#   1. State-Net updates of RUNS runs (default 24; default preset, conv_impl=patches): map vs vmap vs coalesce,
-#      side by side in one process (bench --sections state_update), trainings of 160 episodes (2 updates);
+# One GPU: the performance measurements of BENCHMARKS.md, each step a bench process of its own, one after
+# another so none shares the card with another. STEPS picks the steps (default "1 2 3 4": one call, at most
+# 9.5 minutes by the steps' time limits); each step's limit is an env variable (LIMIT_*).
+#   1. State-Net updates of RUNS runs (a list, default "24"; "3 48" for the earlier plan's sizes; default preset)
+#      with each conv_impl of CONV (a list, default "patches"; "lax patches" for both): map vs vmap vs
+#      coalesce, side by side in one process (bench --sections state_update), trainings of 160 episodes
+#      (2 updates), REPEATS timed repeats (default 2);
 #   2. env stepping, raycast="boxes" vs "mjx", side by side (experiments/cpu_boxcast_bench.py);
 #   3. the training benchmark: default preset, one run alone, the sequential training baseline;
-#   4. the profile of one chunk without and one with a State-Net update.
-# STEPS (default "1 2 3 4") picks the steps. Results archived as $OUT/perf.tgz.
+#   4. the profile of one chunk without and one with a State-Net update (the traces stay on the device, too
+#      big to return; their kernel rankings are in the JSON);
+#   5. env-only stepping, step_batch vs vmap(step), 4,096 and 16,384 envs;
+#   6. the training step without cached states and with per-run State-Net updates (the "before" row; a
+#      shorter budget, as only its steady rate is compared).
+# Every bench writes its JSON after each measurement, so a step stopped at its limit keeps what it measured.
+# Results archived as $OUT/perf.tgz.
 set -u
 source "$(dirname "$0")/gpu_start.sh"
 gpu_start perf  # results: $OUT/perf.tgz
@@ -16,16 +24,24 @@ step() {  # step TAG LIMIT_S COMMAND...: stdout to TAG.txt (and the log), stderr
   /usr/bin/time -f "$tag %e s wall" timeout "$limit" "$@" 2> "$OUT/$tag.err" | tee "$OUT/$tag.txt"
   tail -n 1 "$OUT/$tag.err"
 }
+BENCH=(python -m rsprior_jax.bench)  # a command, not a function: `timeout` runs it
 for s in ${STEPS:-1 2 3 4}; do
   case $s in
-    1) step "bench_state_update_${RUNS:-24}" "${LIMIT_STATE:-200}" python -m rsprior_jax.bench --sections state_update \
-         --repeats 2 --episodes 160 --set "num_seeds=${RUNS:-24}" conv_impl=patches \
-         --json "$OUT/bench_state_update_${RUNS:-24}.json" ;;
+    1) for r in ${RUNS:-24}; do for c in ${CONV:-patches}; do
+         step "bench_state_update_${r}_$c" "${LIMIT_STATE:-200}" "${BENCH[@]}" --sections state_update \
+           --repeats "${REPEATS:-2}" --episodes 160 --set "num_seeds=$r" "conv_impl=$c" \
+           --json "$OUT/bench_state_update_${r}_$c.json"
+       done; done ;;
     2) step bench_boxcast "${LIMIT_BOX:-90}" python "$HERE/cpu_boxcast_bench.py" --sizes 4096,16384 \
          --out "$OUT/bench_boxcast.json" ;;
-    3) step bench_train "${LIMIT_TRAIN:-150}" python -m rsprior_jax.bench --sections train,runs,seq_train --runs 1 \
+    3) step bench_train "${LIMIT_TRAIN:-150}" "${BENCH[@]}" --sections train,runs,seq_train --runs 1 \
          --seq-train-steps 200 --json "$OUT/bench_train.json" ;;
-    4) step bench_profile "${LIMIT_PROFILE:-120}" python -m rsprior_jax.bench --sections profile \
+    4) step bench_profile "${LIMIT_PROFILE:-120}" "${BENCH[@]}" --sections profile \
          --profile-dir /tmp/bench_profile --json "$OUT/bench_profile.json" ;;
+    5) step bench_env "${LIMIT_ENV:-200}" "${BENCH[@]}" --sections env --physics kinematic --step batch,vmap \
+         --batch-sizes 4096,16384 --json "$OUT/bench_env.json" ;;
+    6) step bench_train_before "${LIMIT_BEFORE:-120}" "${BENCH[@]}" --sections train --episodes 300 \
+         --set cache_features=false state_update_mode=map --json "$OUT/bench_train_before.json" ;;
+    *) echo "unknown step $s (steps: 1-6)" >&2; exit 2 ;;
   esac
 done
