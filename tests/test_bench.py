@@ -134,3 +134,12 @@ def test_a_stopped_bench_keeps_what_it_measured_in_its_json(tmp_path, monkeypatc
                     "--json", str(out)])
     kept = json.loads(out.read_text())
     assert kept["partial"] is True and [r["batch_size"] for r in kept["env"]] == [4]
+
+    # Stopped during the first batch size: the sequential baseline measured before it is kept.
+    calls.clear()
+    calls.append(None)  # the next fake_env call is the second: it stops
+    monkeypatch.setattr(bench, "bench_sequential", lambda *a, **k: {"steps_per_s": {"median": 2.0}})
+    with pytest.raises(KeyboardInterrupt):
+        bench.main(["--sections", "env", "--physics", "kinematic", "--batch-sizes", "4", "--json", str(out)])
+    kept = json.loads(out.read_text())
+    assert kept["partial"] is True and kept["sequential"] == {"steps_per_s": {"median": 2.0}} and kept["env"] == []

@@ -354,6 +354,7 @@ def main(argv=None) -> dict:
         if not args.no_sequential:
             print(f"sequential baseline: {args.repeats} x {args.seq_steps} steps ...", file=sys.stderr, flush=True)
             report["sequential"] = bench_sequential(args.env, args.seq_steps, args.repeats, args.seed, **overrides)
+            save()
         seq_rate = report["sequential"]["steps_per_s"]["median"] if report["sequential"] else None
         for physics, step_kind in [(p, s) for p in args.physics for s in args.step]:
             env = envs.make(args.env, physics=physics, **overrides)
