@@ -57,11 +57,11 @@ from flax import struct
 
 from rsprior_jax import acting, alignment, buffer, ddqn, probe, state_learning
 from rsprior_jax.config import STATE_UPDATED, TrainConfig
-from rsprior_jax.schedule import coalesce_release, may_update, steps_to_due
-from rsprior_jax.state_learning import PRIOR_TERMS
 from rsprior_jax.envs import EnvState, NavEnv, make
 from rsprior_jax.networks import Decoder, QNet, StateNet, pose_features
+from rsprior_jax.schedule import coalesce_release, may_update, steps_to_due
 from rsprior_jax.sim.sensors import LIDAR_MAX_RANGE
+from rsprior_jax.state_learning import PRIOR_TERMS
 
 LOG_FIELDS = ("return", "length", "reached", "crashed", "env_step")
 # Measured at each State-Net update, per run (RunState.diagnostics, NaN until the first; chunk metrics
