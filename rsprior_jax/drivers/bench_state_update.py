@@ -11,9 +11,10 @@ import numpy as np
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
-from rsprior_jax.drivers.measure import WARMUP_RUNS, timed_call, device_info
+from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, timed_call
 from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.train import init_args, make_train
+
 
 def check_state_update(config):
     if config.representation not in C.STATE_UPDATED:
