@@ -78,7 +78,7 @@ def _trace(folder, events):
 
 
 def test_top_kernels_ranks_device_ops_or_else_the_host_threads_ops(tmp_path):
-    from rsprior_jax.drivers import bench
+    from rsprior_jax.drivers import bench_profile
 
     meta = [{"ph": "M", "name": "process_name", "pid": 1, "args": {"name": "/host:CPU"}},
             {"ph": "M", "name": "thread_name", "pid": 1, "tid": 10, "args": {"name": "python"}},
@@ -89,7 +89,7 @@ def test_top_kernels_ranks_device_ops_or_else_the_host_threads_ops(tmp_path):
             {"ph": "X", "pid": 1, "tid": 11, "name": "fusion.2", "dur": 2000},
             {"ph": "X", "pid": 1, "tid": 11, "name": "while.7", "dur": 1000}]
     _trace(tmp_path / "cpu", meta + host)
-    k = bench.top_kernels(str(tmp_path / "cpu"), 5, {"fusion.2": "jit(f)/dot_general"})
+    k = bench_profile.top_kernels(str(tmp_path / "cpu"), 5, {"fusion.2": "jit(f)/dot_general"})
     assert k["source"] == "host threads" and k["total_ms"] == 4.0
     assert [(r["name"], r["total_ms"], r["count"], r["container"], r["op"]) for r in k["top"]] == [
         ("fusion.2", 3.0, 2, False, "jit(f)/dot_general"), ("while.7", 1.0, 1, True, None)]
@@ -97,7 +97,7 @@ def test_top_kernels_ranks_device_ops_or_else_the_host_threads_ops(tmp_path):
     device = [{"ph": "M", "name": "process_name", "pid": 2, "args": {"name": "/device:GPU:0"}},
               {"ph": "X", "pid": 2, "tid": 1, "name": "loop_fusion_3", "dur": 500}]
     _trace(tmp_path / "gpu", meta + host + device)
-    k = bench.top_kernels(str(tmp_path / "gpu"), 5)
+    k = bench_profile.top_kernels(str(tmp_path / "gpu"), 5)
     assert k["source"] == "device" and [r["name"] for r in k["top"]] == ["loop_fusion_3"]
 
 
@@ -105,10 +105,10 @@ def test_hlo_ops_name_each_instruction_by_its_jax_op():
     import jax
     import jax.numpy as jnp
 
-    from rsprior_jax.drivers import bench
+    from rsprior_jax.drivers import bench_profile
 
     text = jax.jit(lambda a, b: jnp.tanh(a @ b).sum()).lower(jnp.ones((8, 8)), jnp.ones((8, 8))).compile().as_text()
-    ops = bench.hlo_ops(text)
+    ops = bench_profile.hlo_ops(text)
     assert ops and any(v.startswith("jit(") for v in ops.values())
     assert any("dot_general" in v for v in ops.values()) and any("tanh" in v for v in ops.values())
 

@@ -63,7 +63,7 @@ import numpy as np
 from rsprior_jax import config as C
 from rsprior_jax import envs
 from rsprior_jax.drivers.baseline import SequentialNavEnv, run_sequential
-from rsprior_jax.drivers.bench_profile import bench_profile, hlo_ops, top_kernels  # noqa: F401 (bench.top_kernels)
+from rsprior_jax.drivers.bench_profile import bench_profile
 from rsprior_jax.drivers.bench_state_update import bench_state_update, check_state_update
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
 from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, program_memory, rates_of, versions
