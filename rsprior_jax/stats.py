@@ -123,6 +123,35 @@ def _interval(row: np.ndarray) -> tuple[float, float]:
     return float(row[0]), float(row[1])
 
 
+_CI_MEMO: dict = {}
+_CI_MEMO_SIZE = 4096
+
+
+def _interval_estimates(what: tuple, arms: Sequence[np.ndarray], func: Callable, reps: int,
+                        seed: int) -> np.ndarray:
+    """rliable's percentile intervals [2 (lo, hi), ...] of `func` under the stratified bootstrap
+    of `arms` (one array, or the two arms of a comparison), NumPy's global generator seeded
+    with `seed` for the call.
+
+    Memoised on (what, the exact values and shapes, reps, seed): `what` names the statistic
+    that `func` computes. The result is a function of these alone, so a repeated request
+    (a report writes the same per-seed values twice; two fields of a tiny run are often equal)
+    returns the same numbers without resampling again. A copy is returned.
+    """
+    key = (what, reps, seed) + tuple((a.shape, a.tobytes()) for a in arms)
+    hit = _CI_MEMO.get(key)
+    if hit is None:
+        scores = arms[0] if len(arms) == 1 else list(arms)
+        with _numpy_seed(seed):
+            _, cis = _rly.library.get_interval_estimates(
+                {"x": scores}, func, reps=reps, confidence_interval_size=CONFIDENCE)
+        hit = np.asarray(cis["x"])
+        if len(_CI_MEMO) >= _CI_MEMO_SIZE:
+            _CI_MEMO.pop(next(iter(_CI_MEMO)))
+        _CI_MEMO[key] = hit
+    return hit.copy()
+
+
 def summarize_seeds(values, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED) -> dict:
     """Mean and IQM over seeds with 95% stratified-bootstrap intervals.
 
@@ -147,10 +176,7 @@ def summarize_seeds(values, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED) 
     if n == 1:
         return dict(out, mean=mean, iqm=iqm, mean_ci=(mean, mean), iqm_ci=(iqm, iqm))
     both = lambda s: np.array([_rly.metrics.aggregate_mean(s), _rly.metrics.aggregate_iqm(s)])
-    with _numpy_seed(seed):
-        _, cis = _rly.library.get_interval_estimates(
-            {"x": runs}, both, reps=reps, confidence_interval_size=CONFIDENCE)
-    ci = cis["x"]  # [2 (lo, hi), 2 (mean, iqm)]
+    ci = _interval_estimates(("mean", "iqm"), [runs], both, reps, seed)  # [2 (lo, hi), 2 (mean, iqm)]
     return dict(out, mean=mean, iqm=iqm, mean_ci=_interval(ci[:, 0]), iqm_ci=_interval(ci[:, 1]))
 
 
@@ -168,10 +194,8 @@ def statistic_interval(values, statistic: str = "mean", reps: int = DEFAULT_REPS
     value = float(func(runs))
     if n == 1:
         return dict(value=value, ci=(value, value), n=1, n_nan=n_nan)
-    with _numpy_seed(seed):
-        _, cis = _rly.library.get_interval_estimates(
-            {"x": runs}, lambda s: np.array([func(s)]), reps=reps, confidence_interval_size=CONFIDENCE)
-    return dict(value=value, ci=_interval(cis["x"][:, 0]), n=n, n_nan=n_nan)
+    ci = _interval_estimates((statistic,), [runs], lambda s: np.array([func(s)]), reps, seed)
+    return dict(value=value, ci=_interval(ci[:, 0]), n=n, n_nan=n_nan)
 
 
 def compare(a, b, higher_is_better: bool = True, statistic: str = "mean",
@@ -210,10 +234,7 @@ def compare(a, b, higher_is_better: bool = True, statistic: str = "mean",
     out.update(prob_improvement=float(point[0]), mean_diff=float(point[1]), diff=float(point[2]))
     if xa.shape[0] < 2 or xb.shape[0] < 2:
         return dict(out, ci=nan2, mean_diff_ci=nan2, diff_ci=nan2)
-    with _numpy_seed(seed):
-        _, cis = _rly.library.get_interval_estimates(
-            {"ab": [xa, xb]}, all_three, reps=reps, confidence_interval_size=CONFIDENCE)
-    ci = cis["ab"]
+    ci = _interval_estimates(("compare", statistic, sign), [xa, xb], all_three, reps, seed)
     return dict(out, ci=_interval(ci[:, 0]), mean_diff_ci=_interval(ci[:, 1]),
                 diff_ci=_interval(ci[:, 2]))
 
@@ -318,10 +339,8 @@ def curve_band(per_seed_curves, window: int, reps: int = DEFAULT_REPS,
         with np.errstate(all="ignore"), _quiet():
             return np.nanmean(s, axis=0)
 
-    with _numpy_seed(seed):
-        _, cis = _rly.library.get_interval_estimates(
-            {"c": windows}, col_mean, reps=reps, confidence_interval_size=CONFIDENCE)
-    return mean, cis["c"][0], cis["c"][1]
+    ci = _interval_estimates(("window_mean",), [windows], col_mean, reps, seed)
+    return mean, ci[0], ci[1]
 
 
 def window_centers(n_episodes: int, window: int) -> np.ndarray:

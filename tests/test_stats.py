@@ -41,6 +41,27 @@ def test_intervals_are_deterministic_for_a_seed_and_leave_numpy_alone():
     np.testing.assert_array_equal(np.random.get_state()[1], before)
 
 
+def test_a_repeated_request_returns_what_a_fresh_bootstrap_gives():
+    values, other = [0.3, 0.9, 0.1, 0.6, 0.6], [0.2, 0.4, 0.5]
+    stats._CI_MEMO.clear()
+    fresh = [stats.summarize_seeds(values, reps=REPS), stats.statistic_interval(values, "median", reps=REPS),
+             stats.compare(values, other, statistic="iqm", reps=REPS)]
+    assert len(stats._CI_MEMO) == 3
+    fresh[0]["mean_ci"] = (9.0, 9.0)  # a caller's change to a result stays its own
+    again = [stats.summarize_seeds(values, reps=REPS), stats.statistic_interval(values, "median", reps=REPS),
+             stats.compare(values, other, statistic="iqm", reps=REPS)]
+    assert len(stats._CI_MEMO) == 3  # answered from the memo
+    stats._CI_MEMO.clear()
+    want = [stats.summarize_seeds(values, reps=REPS), stats.statistic_interval(values, "median", reps=REPS),
+            stats.compare(values, other, statistic="iqm", reps=REPS)]
+    assert again == want and again[0]["mean_ci"] != (9.0, 9.0)
+    # what, reps, seed and the direction of a comparison are part of the key
+    assert stats.statistic_interval(values, "iqm", reps=REPS)["ci"] == want[0]["iqm_ci"]
+    assert stats.summarize_seeds(values, reps=REPS, seed=1)["mean_ci"] != want[0]["mean_ci"]
+    flipped = stats.compare(values, other, statistic="iqm", higher_is_better=False, reps=REPS)
+    assert flipped["ci"] != want[2]["ci"] and flipped["diff_ci"] == want[2]["diff_ci"]
+
+
 def test_one_seed_gives_the_value_as_its_interval_and_says_so():
     s = stats.summarize_seeds([0.42], reps=REPS)
     assert s["mean"] == s["iqm"] == 0.42
