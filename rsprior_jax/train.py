@@ -11,10 +11,12 @@ axis. One lockstep step of every run is:
        states are recomputed (``cache_features``: DDQN updates read the frozen State-Net's
        states from the replay instead of rerunning it on every minibatch).
 
-The State-Net's loss and gradient steps are ``state_learning``'s; when updates happen, ``schedule``'s.
-After each State-Net update the run measures ``DIAGNOSTICS`` on the arena's fixed probe set
-(``probe.probe_dataset``) and, with ``align_states``, folds the Procrustes map of the new states onto
-the old into the State-Net's last layer (``alignment``), so the Q-Net's input stays continuous. The
+The pieces are other modules': the DDQN loss and gradient step ``q_learning``'s; the State-Net's
+loss and gradient steps ``state_learning``'s; when updates happen ``schedule``'s; how the due runs'
+updates run in the chunk (the modes below) ``state_updates``'s. After each State-Net update the run
+measures ``DIAGNOSTICS`` on the arena's fixed probe set (``probe.probe_dataset``) and, with
+``align_states``, folds the Procrustes map of the new states onto the old into the State-Net's last
+layer (``alignment``), so the Q-Net's input stays continuous (``update_diagnostics``). The
 method's options (quantile tolerances, ``max_state_updates``, ``w_reg_sum``, ``w_branch``,
 ``align_states``) are hyperparameters, 0 = off, and with all of them off the program computes exactly
 what the plain method does (tested bit for bit).
@@ -55,37 +57,17 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from rsprior_jax import acting, alignment, buffer, ddqn, probe, state_learning
+from rsprior_jax import acting, buffer, ddqn, state_learning
 from rsprior_jax.config import STATE_UPDATED, TrainConfig
 from rsprior_jax.envs import EnvState, NavEnv, make
 from rsprior_jax.networks import Decoder, QNet, StateNet, pose_features
-from rsprior_jax.schedule import coalesce_release, may_update, steps_to_due
+from rsprior_jax.q_learning import make_q_learning
 from rsprior_jax.sim.sensors import LIDAR_MAX_RANGE
 from rsprior_jax.state_learning import PRIOR_TERMS
+from rsprior_jax.state_updates import make_state_updates
+from rsprior_jax.update_diagnostics import DIAGNOSTICS, make_update_diagnostics
 
 LOG_FIELDS = ("return", "length", "reached", "crashed", "env_step")
-# Measured at each State-Net update, per run (RunState.diagnostics, NaN until the first; chunk metrics
-# ["diagnostics"]). Probe states: the State-Net's states of the arena's fixed probe set (probe.probe_dataset).
-#   dynamics_pair_frac, causality_pair_frac: fraction of the eligible pairs in the proportionality/repeatability
-#     mask (valid i != j pairs) and in the causality mask (i != j pairs), mean over the update's gradient steps
-#   state_norm_mean: mean |s| of the probe states the Q-Net gets (after the alignment when align_states is on)
-#   state_std_min, state_std_max: smallest and largest per-dimension std of those probe states
-#   drift_residual, drift_scale: Procrustes fit of the update's new probe states onto the old (before any
-#     alignment): relative residual, and spread ratio new/old (alignment.procrustes)
-#   td_jump: TD loss of one fixed replay minibatch right after the update minus right before it
-#   probe_r2_*: held-out R^2 of a ridge read-out of probe.TARGETS from the probe states (probe.standardised_r2)
-DIAGNOSTICS = (
-    "dynamics_pair_frac",
-    "causality_pair_frac",
-    "state_norm_mean",
-    "state_std_min",
-    "state_std_max",
-    "drift_residual",
-    "drift_scale",
-    "td_jump",
-    *(f"probe_r2_{k}" for k in probe.TARGETS),
-)
-TD_PROBE_SEED = 7  # the fixed replay minibatch of td_jump
 
 
 @struct.dataclass
@@ -258,59 +240,7 @@ def make_train(config: TrainConfig) -> Trainer:
             update_wait=jnp.int32(-1),
         )
 
-    def td_loss_fn(params, target_params, batch, h, use_cache=True):
-        if rep == "end_to_end":
-            (s_p, q_p), (s_t, q_t) = params, target_params
-        else:
-            s_p = s_t = None
-            q_p, q_t = params, target_params
-        s_p = batch["s_params"] if s_p is None else s_p
-        s_t = batch["s_params"] if s_t is None else s_t
-        tgt = batch["target"]
-        if cached and use_cache:
-            feats = batch["feat"]
-            next_online_f = next_target_f = batch["next_feat"]
-        else:
-            feats = features(s_p, batch["obs"], batch["pose"], tgt)
-            next_online_f = features(s_p, batch["next_obs"], batch["next_pose"], tgt)
-            next_target_f = features(s_t, batch["next_obs"], batch["next_pose"], tgt)
-        q = q_values(q_p, feats, tgt)
-        next_online = q_values(q_p, next_online_f, tgt)
-        next_target = q_values(q_t, next_target_f, tgt)
-        target = ddqn.double_q_target(
-            jax.lax.stop_gradient(next_online), next_target, batch["reward"], batch["terminated"], h["gamma"]
-        )
-        loss, _ = ddqn.td_loss(q, batch["action"], target, h["huber_delta"])
-        return loss
-
-    def q_update(run: RunState, key, go=None):
-        """One DDQN gradient step (skipped until the replay holds a batch, after the budget, or where ``go`` is
-        False: a run waiting for its State-Net update)."""
-        batch = buffer.sample(run.replay, key, config.batch_size)
-        s_params = jax.lax.stop_gradient(run.s_params)
-        batch = dict(batch, s_params=s_params)
-        if rep == "end_to_end":
-            params, target = (run.s_params, run.q_params), (run.s_target, run.q_target)
-        else:
-            params, target = run.q_params, run.q_target
-        loss, grads = jax.value_and_grad(td_loss_fn)(params, target, batch, run.hypers)
-        updates, opt = q_tx.update(grads, run.q_opt, params)
-        new_params = optax.apply_updates(params, updates)
-        active = (buffer.num_transitions(run.replay) >= config.batch_size) & (run.episodes < config.episodes)
-        if go is not None:
-            active = active & go
-        keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, old)
-        new_params, opt = keep(new_params, params), keep(opt, run.q_opt)
-        n_updates = run.q_updates + active.astype(jnp.int32)
-        new_target = ddqn.hard_target_update(new_params, target, n_updates, config.target_period)
-        new_target = keep(new_target, target)
-        if rep == "end_to_end":
-            run = run.replace(
-                s_params=new_params[0], q_params=new_params[1], s_target=new_target[0], q_target=new_target[1]
-            )
-        else:
-            run = run.replace(q_params=new_params, q_target=new_target)
-        return run.replace(q_opt=opt, q_updates=n_updates), jnp.where(active, loss, 0.0), active
+    q_learning = make_q_learning(config, features, q_values, q_tx, cached)
 
     def act(run: RunState):
         """Epsilon-greedy actions [N] of one run's envs, their Q-Net inputs, and the run's keys for its learning."""
@@ -379,7 +309,7 @@ def make_train(config: TrainConfig) -> Trainer:
         run = run.replace(env=new, replay=replay, key=key, env_steps=steps, episode_log=log, episodes=episodes)
         losses = []
         for k in jax.random.split(k_q, config.updates_per_step):
-            run, loss, active = q_update(run, k, go)
+            run, loss, active = q_learning.update(run, k, go)
             losses.append(loss)
         rec = record.astype(jnp.float32)
         metrics = {
@@ -398,191 +328,8 @@ def make_train(config: TrainConfig) -> Trainer:
         """E gradient steps of the State-Net loss, each on a fresh replay minibatch."""
         return learning.update_steps(s_params, s_opt, replay, key, hypers)[:3]
 
-    # The arena's fixed probe set (a constant of the program), read by the diagnostics and the alignment;
-    # explored here for the representations with State-Net updates, on first use for the others.
-    probe_cache = {}
-
-    def probe_set():
-        if not probe_cache:
-            data = probe.probe_dataset(env, config.probe_size)
-            probe_cache.update(
-                obs={"camera": data["camera"], "lidar": data["lidar"]},
-                pose=data["pose"],
-                target=data["target"],
-                truth=data["truth"],
-            )
-        return probe_cache
-
-    if rep in STATE_UPDATED:
-        probe_set()
-
-    def probe_states(s_params):
-        """Q-Net inputs [P, n] of the probe observations."""
-        data = jax.tree_util.tree_map(jnp.asarray, probe_set())
-        return features(s_params, data["obs"], data["pose"], data["target"])
-
-    def probe_r2(states):
-        r2 = probe.standardised_r2(states, jnp.asarray(probe_set()["truth"]), config.probe_size // 2)
-        return {f"probe_r2_{k}": r2[i] for i, k in enumerate(probe.TARGETS)}
-
-    def td_probe(s_params, q_params, q_target, replay, hypers):
-        """The TD loss of one fixed replay minibatch, states computed by `s_params` (not read from the cache)."""
-        batch = buffer.sample(replay, jax.random.PRNGKey(TD_PROBE_SEED), config.batch_size)
-        return td_loss_fn(q_params, q_target, dict(batch, s_params=s_params), hypers, use_cache=False)
-
-    def align(s_params, rot, t):
-        """`s_params` whose states are the old ones mapped by ``s @ rot + t`` (the autoencoder's decoder
-        takes the inverse map on its input, so its reconstructions stay the same)."""
-        fuse = s_params["params"]["fuse"]
-        kernel, bias = alignment.fold_into_dense(fuse["kernel"], fuse["bias"], rot, t)
-        out = {**s_params, "params": {**s_params["params"], "fuse": {**fuse, "kernel": kernel, "bias": bias}}}
-        if "decoder" in s_params:
-            dec = dict(s_params["decoder"])
-            for name in ("camera_dense", "lidar_dense"):
-                if name in dec:
-                    k, b = alignment.fold_into_input(dec[name]["kernel"], dec[name]["bias"], rot, t)
-                    dec[name] = {**dec[name], "kernel": k, "bias": b}
-            out["decoder"] = dec
-        return out
-
-    def after_update(old_params, new_params, fractions, q_params, q_target, replay, hypers):
-        """The update's DIAGNOSTICS, and the params the run keeps (aligned onto the old when align_states is on)."""
-        old, new = probe_states(old_params), probe_states(new_params)
-        rot, t, residual, scale_ratio = alignment.procrustes(new, old)
-        on = hypers["align_states"] > 0
-        params = jax.tree_util.tree_map(lambda a, b: jnp.where(on, a, b), align(new_params, rot, t), new_params)
-        states = jnp.where(on, alignment.apply(new, rot, t), new)
-        std = jnp.std(states, 0)
-        td_before = td_probe(old_params, q_params, q_target, replay, hypers)
-        td_after = td_probe(params, q_params, q_target, replay, hypers)
-        diag = {
-            **fractions,
-            "state_norm_mean": jnp.mean(jnp.linalg.norm(states, axis=-1)),
-            "state_std_min": jnp.min(std),
-            "state_std_max": jnp.max(std),
-            "drift_residual": residual,
-            "drift_scale": scale_ratio,
-            "td_jump": td_after - td_before,
-            **probe_r2(states),
-        }
-        return params, {k: diag[k].astype(jnp.float32) for k in DIAGNOSTICS}
-
-    def due_runs(runs: RunState):
-        """[R] bool: the run has completed its next K episodes (and may still update)."""
-        cap = runs.hypers["max_state_updates"]
-        return (runs.episodes >= runs.next_state_update) & may_update(
-            runs.next_state_update, runs.state_updates, cap, config.episodes
-        )
-
-    def state_update_of(runs: RunState, due, vmapped: bool):
-        """The State-Net update of the `due` runs [R] bool: per due run in turn (``lax.map`` of a ``lax.cond``),
-        or with its E gradient steps computed for every run at once by one vmapped program (kept by the due
-        ones) and the rest (diagnostics, alignment, cached-state refresh: large batches through the State-Net,
-        which under vmap would be grouped convolutions) per due run in turn."""
-
-        def steps(s_params, s_opt, replay, key, hypers):
-            k_use, k_next = jax.random.split(key)
-            return (*learning.update_steps(s_params, s_opt, replay, k_use, hypers), k_next)
-
-        def finish(s_params, new_params, fractions, q_params, q_target, replay, hypers):
-            new_params, diag = after_update(s_params, new_params, fractions, q_params, q_target, replay, hypers)
-            feats = refresh_features(new_params, replay) if cached else {}
-            return new_params, feats, diag
-
-        def updated(s_params, s_opt, replay, key, hypers, q_params, q_target):
-            new_params, s_opt, terms, fractions, k_next = steps(s_params, s_opt, replay, key, hypers)
-            new_params, feats, diag = finish(s_params, new_params, fractions, q_params, q_target, replay, hypers)
-            return new_params, s_opt, terms, k_next, feats, diag
-
-        def cached_states(replay):
-            return {k: replay.data[k] for k in ("feat", "next_feat")} if cached else {}
-
-        def unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics):
-            return s_params, s_opt, prior_terms, key, cached_states(replay), diagnostics
-
-        def per_run(args):
-            s_params, s_opt, replay, key, hypers, prior_terms, diagnostics, q_params, q_target, is_due = args
-            return jax.lax.cond(
-                is_due,
-                lambda: updated(s_params, s_opt, replay, key, hypers, q_params, q_target),
-                lambda: unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics),
-            )
-
-        def finish_per_run(args):
-            s_params, new_params, fractions, q_params, q_target, replay, hypers, diagnostics, is_due = args
-            return jax.lax.cond(
-                is_due,
-                lambda: finish(s_params, new_params, fractions, q_params, q_target, replay, hypers),
-                lambda: (s_params, cached_states(replay), diagnostics),
-            )
-
-        if vmapped:  # the gradient steps: one wide program instead of R narrow ones
-            new_params, s_opt, terms, fractions, keys = jax.vmap(steps)(
-                runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers
-            )
-            keep = lambda new, old: jax.tree_util.tree_map(
-                lambda a, b: jnp.where(due.reshape(-1, *[1] * (a.ndim - 1)), a, b), new, old
-            )
-            s_opt, terms, keys = keep(s_opt, runs.s_opt), keep(terms, runs.prior_terms), keep(keys, runs.key)
-            s_params, feats, diag = jax.lax.map(
-                finish_per_run,
-                (
-                    runs.s_params,
-                    new_params,
-                    fractions,
-                    runs.q_params,
-                    runs.q_target,
-                    runs.replay,
-                    runs.hypers,
-                    runs.diagnostics,
-                    due,
-                ),
-            )
-        else:
-            args = (
-                runs.s_params,
-                runs.s_opt,
-                runs.replay,
-                runs.key,
-                runs.hypers,
-                runs.prior_terms,
-                runs.diagnostics,
-                runs.q_params,
-                runs.q_target,
-                due,
-            )
-            s_params, s_opt, terms, keys, feats, diag = jax.lax.map(per_run, args)
-        replay = runs.replay.replace(data={**runs.replay.data, **feats}) if cached else runs.replay
-        return runs.replace(
-            s_params=s_params,
-            s_target=s_params,
-            s_opt=s_opt,
-            prior_terms=terms,
-            key=keys,
-            replay=replay,
-            diagnostics=diag,
-            state_updates=runs.state_updates + due,
-            next_state_update=runs.next_state_update + due * config.state_update_every,
-        )
-
-    def maybe_state_update(runs: RunState):
-        """ "map" / "vmap": every due run updates at the end of the step on which it fell due."""
-        due = due_runs(runs)
-        vmapped = config.state_update_mode == "vmap"
-        return jax.lax.cond(jnp.any(due), lambda r: state_update_of(r, due, vmapped), lambda r: r, runs)
-
-    def coalesced_state_update(runs: RunState, held):
-        """ "coalesce": the waiting runs' update when ``coalesce_release`` says so. `held` [R]: the runs that
-        waited through this step (they are still due: nothing their being due depends on changed)."""
-        due = due_runs(runs)
-        cap = runs.hypers["max_state_updates"]
-        later = (runs.episodes < runs.next_state_update) & may_update(
-            runs.next_state_update, runs.state_updates, cap, config.episodes
-        )
-        eta = steps_to_due(runs.episodes, runs.next_state_update, runs.env_steps)
-        release, wait = coalesce_release(due, held, runs.update_wait, later, eta, config.coalesce_wait_steps)
-        runs = runs.replace(update_wait=wait)
-        return jax.lax.cond(release, lambda r: state_update_of(r, due, True), lambda r: r, runs)
+    diagnose = make_update_diagnostics(config, env, features, q_learning.td_loss)
+    updates = make_state_updates(config, learning, diagnose.after_update, refresh_features, cached)
 
     def env_step(runs, actions):
         """Every run's envs stepped as one flat batch [R * N]: ``step_batch`` gathers the restarts
@@ -600,10 +347,10 @@ def make_train(config: TrainConfig) -> Trainer:
         if coalesce:  # a run with a pending State-Net update waits: its step is computed and dropped
             held = runs.update_wait >= 0
             runs, metrics = jax.vmap(learn)(runs, new, actions, feats, keys, k_q, ~held)
-            return coalesced_state_update(runs, held), metrics
+            return updates.coalesced_state_update(runs, held), metrics
         runs, metrics = jax.vmap(learn)(runs, new, actions, feats, keys, k_q)
         if rep in STATE_UPDATED:
-            runs = maybe_state_update(runs)
+            runs = updates.maybe_state_update(runs)
         return runs, metrics
 
     def chunk(runs):
@@ -618,7 +365,7 @@ def make_train(config: TrainConfig) -> Trainer:
 
     @jax.jit
     def probe_scores(s_params):
-        return jax.vmap(lambda p: probe_r2(probe_states(p)))(s_params)
+        return jax.vmap(lambda p: diagnose.probe_r2(diagnose.probe_states(p)))(s_params)
 
     def evaluate_one(run: RunState, key):
         """Greedy episodes from fresh starts, one per env slot; first episode of each slot counts."""
@@ -646,5 +393,5 @@ def make_train(config: TrainConfig) -> Trainer:
         sample_state_batch=learning.sample_batch,
         state_update=state_update_one,
         refresh_features=refresh_features,
-        probe_scores=lambda runs: (probe_set(), probe_scores(runs.s_params))[1],
+        probe_scores=lambda runs: (diagnose.probe_set(), probe_scores(runs.s_params))[1],
     )

@@ -1,0 +1,160 @@
+"""When and how the due runs' State-Net updates run inside the training chunk.
+
+``make_state_updates(...)`` -> ``StateUpdates``, functions of all runs [R] at the end of a lockstep
+step (``train``'s docstring says what each ``state_update_mode`` computes):
+
+* ``maybe_state_update`` ("map" / "vmap"): every due run updates at the end of the step on which it
+  fell due, behind a scalar ``lax.cond`` (any run due?);
+* ``coalesced_state_update`` ("coalesce"): the waiting runs update together when
+  ``schedule.coalesce_release`` says so.
+
+One run's update is ``StateLearning.update_steps`` (its E gradient steps), then
+``UpdateDiagnostics.after_update`` (diagnostics, alignment) and, with cached states, the replay's
+states recomputed (``refresh_features``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from rsprior_jax.config import TrainConfig
+from rsprior_jax.schedule import coalesce_release, may_update, steps_to_due
+from rsprior_jax.state_learning import StateLearning
+
+
+@dataclasses.dataclass(frozen=True)
+class StateUpdates:
+    due_runs: Callable  # (runs) -> [R] bool
+    maybe_state_update: Callable  # (runs) -> runs
+    coalesced_state_update: Callable  # (runs, held [R] bool) -> runs
+
+
+def make_state_updates(
+    config: TrainConfig, learning: StateLearning, after_update: Callable, refresh_features: Callable, cached: bool
+) -> StateUpdates:
+    """`after_update`: ``UpdateDiagnostics.after_update``; `refresh_features(s_params, replay)`: one run's cached
+    states; `cached`: the replay holds cached states ``feat`` / ``next_feat``."""
+
+    def due_runs(runs):
+        """[R] bool: the run has completed its next K episodes (and may still update)."""
+        cap = runs.hypers["max_state_updates"]
+        return (runs.episodes >= runs.next_state_update) & may_update(
+            runs.next_state_update, runs.state_updates, cap, config.episodes
+        )
+
+    def state_update_of(runs, due, vmapped: bool):
+        """The State-Net update of the `due` runs [R] bool: per due run in turn (``lax.map`` of a ``lax.cond``),
+        or with its E gradient steps computed for every run at once by one vmapped program (kept by the due
+        ones) and the rest (diagnostics, alignment, cached-state refresh: large batches through the State-Net,
+        which under vmap would be grouped convolutions) per due run in turn."""
+
+        def steps(s_params, s_opt, replay, key, hypers):
+            k_use, k_next = jax.random.split(key)
+            return (*learning.update_steps(s_params, s_opt, replay, k_use, hypers), k_next)
+
+        def finish(s_params, new_params, fractions, q_params, q_target, replay, hypers):
+            new_params, diag = after_update(s_params, new_params, fractions, q_params, q_target, replay, hypers)
+            feats = refresh_features(new_params, replay) if cached else {}
+            return new_params, feats, diag
+
+        def updated(s_params, s_opt, replay, key, hypers, q_params, q_target):
+            new_params, s_opt, terms, fractions, k_next = steps(s_params, s_opt, replay, key, hypers)
+            new_params, feats, diag = finish(s_params, new_params, fractions, q_params, q_target, replay, hypers)
+            return new_params, s_opt, terms, k_next, feats, diag
+
+        def cached_states(replay):
+            return {k: replay.data[k] for k in ("feat", "next_feat")} if cached else {}
+
+        def unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics):
+            return s_params, s_opt, prior_terms, key, cached_states(replay), diagnostics
+
+        def per_run(args):
+            s_params, s_opt, replay, key, hypers, prior_terms, diagnostics, q_params, q_target, is_due = args
+            return jax.lax.cond(
+                is_due,
+                lambda: updated(s_params, s_opt, replay, key, hypers, q_params, q_target),
+                lambda: unchanged(s_params, s_opt, replay, key, prior_terms, diagnostics),
+            )
+
+        def finish_per_run(args):
+            s_params, new_params, fractions, q_params, q_target, replay, hypers, diagnostics, is_due = args
+            return jax.lax.cond(
+                is_due,
+                lambda: finish(s_params, new_params, fractions, q_params, q_target, replay, hypers),
+                lambda: (s_params, cached_states(replay), diagnostics),
+            )
+
+        if vmapped:  # the gradient steps: one wide program instead of R narrow ones
+            new_params, s_opt, terms, fractions, keys = jax.vmap(steps)(
+                runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers
+            )
+            keep = lambda new, old: jax.tree_util.tree_map(
+                lambda a, b: jnp.where(due.reshape(-1, *[1] * (a.ndim - 1)), a, b), new, old
+            )
+            s_opt, terms, keys = keep(s_opt, runs.s_opt), keep(terms, runs.prior_terms), keep(keys, runs.key)
+            s_params, feats, diag = jax.lax.map(
+                finish_per_run,
+                (
+                    runs.s_params,
+                    new_params,
+                    fractions,
+                    runs.q_params,
+                    runs.q_target,
+                    runs.replay,
+                    runs.hypers,
+                    runs.diagnostics,
+                    due,
+                ),
+            )
+        else:
+            args = (
+                runs.s_params,
+                runs.s_opt,
+                runs.replay,
+                runs.key,
+                runs.hypers,
+                runs.prior_terms,
+                runs.diagnostics,
+                runs.q_params,
+                runs.q_target,
+                due,
+            )
+            s_params, s_opt, terms, keys, feats, diag = jax.lax.map(per_run, args)
+        replay = runs.replay.replace(data={**runs.replay.data, **feats}) if cached else runs.replay
+        return runs.replace(
+            s_params=s_params,
+            s_target=s_params,
+            s_opt=s_opt,
+            prior_terms=terms,
+            key=keys,
+            replay=replay,
+            diagnostics=diag,
+            state_updates=runs.state_updates + due,
+            next_state_update=runs.next_state_update + due * config.state_update_every,
+        )
+
+    def maybe_state_update(runs):
+        """ "map" / "vmap": every due run updates at the end of the step on which it fell due."""
+        due = due_runs(runs)
+        vmapped = config.state_update_mode == "vmap"
+        return jax.lax.cond(jnp.any(due), lambda r: state_update_of(r, due, vmapped), lambda r: r, runs)
+
+    def coalesced_state_update(runs, held):
+        """ "coalesce": the waiting runs' update when ``coalesce_release`` says so. `held` [R]: the runs that
+        waited through this step (they are still due: nothing their being due depends on changed)."""
+        due = due_runs(runs)
+        cap = runs.hypers["max_state_updates"]
+        later = (runs.episodes < runs.next_state_update) & may_update(
+            runs.next_state_update, runs.state_updates, cap, config.episodes
+        )
+        eta = steps_to_due(runs.episodes, runs.next_state_update, runs.env_steps)
+        release, wait = coalesce_release(due, held, runs.update_wait, later, eta, config.coalesce_wait_steps)
+        runs = runs.replace(update_wait=wait)
+        return jax.lax.cond(release, lambda r: state_update_of(r, due, True), lambda r: r, runs)
+
+    return StateUpdates(due_runs=due_runs, maybe_state_update=maybe_state_update,
+                        coalesced_state_update=coalesced_state_update)

@@ -1,0 +1,130 @@
+"""What each State-Net update is measured by, and the alignment that keeps the Q-Net's input continuous.
+
+``make_update_diagnostics(...)`` -> ``UpdateDiagnostics``. After each State-Net update a run measures
+``DIAGNOSTICS`` on the arena's fixed probe set (``probe.probe_dataset``: the same observations for
+every run, so runs and representations are comparable) and, with ``align_states``, folds the
+Procrustes map of the new probe states onto the old into the State-Net's last layer
+(``alignment``), so the states the Q-Net sees do not jump.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from rsprior_jax import alignment, buffer, probe
+from rsprior_jax.config import STATE_UPDATED, TrainConfig
+from rsprior_jax.envs import NavEnv
+
+# Measured at each State-Net update, per run (RunState.diagnostics, NaN until the first; chunk metrics
+# ["diagnostics"]). Probe states: the State-Net's states of the arena's fixed probe set (probe.probe_dataset).
+#   dynamics_pair_frac, causality_pair_frac: fraction of the eligible pairs in the proportionality/repeatability
+#     mask (valid i != j pairs) and in the causality mask (i != j pairs), mean over the update's gradient steps
+#   state_norm_mean: mean |s| of the probe states the Q-Net gets (after the alignment when align_states is on)
+#   state_std_min, state_std_max: smallest and largest per-dimension std of those probe states
+#   drift_residual, drift_scale: Procrustes fit of the update's new probe states onto the old (before any
+#     alignment): relative residual, and spread ratio new/old (alignment.procrustes)
+#   td_jump: TD loss of one fixed replay minibatch right after the update minus right before it
+#   probe_r2_*: held-out R^2 of a ridge read-out of probe.TARGETS from the probe states (probe.standardised_r2)
+DIAGNOSTICS = (
+    "dynamics_pair_frac",
+    "causality_pair_frac",
+    "state_norm_mean",
+    "state_std_min",
+    "state_std_max",
+    "drift_residual",
+    "drift_scale",
+    "td_jump",
+    *(f"probe_r2_{k}" for k in probe.TARGETS),
+)
+TD_PROBE_SEED = 7  # the fixed replay minibatch of td_jump
+
+
+@dataclasses.dataclass(frozen=True)
+class UpdateDiagnostics:
+    probe_set: Callable  # () -> the arena's probe set {obs, pose, target, truth} (host arrays, explored once)
+    probe_states: Callable  # (s_params) -> Q-Net inputs [P, n] of the probe observations
+    probe_r2: Callable  # (states [P, n]) -> {probe_r2_*: []}
+    after_update: Callable  # (old, new, fractions, q_params, q_target, replay, hypers) -> (params, DIAGNOSTICS)
+
+
+def make_update_diagnostics(
+    config: TrainConfig, env: NavEnv, features: Callable, td_loss: Callable
+) -> UpdateDiagnostics:
+    """`features(s_params, obs, pose, target)`: the Q-Net input; `td_loss`: ``QLearning.td_loss``."""
+    rep = config.representation
+
+    # The arena's fixed probe set (a constant of the program), read by the diagnostics and the alignment;
+    # explored here for the representations with State-Net updates, on first use for the others.
+    probe_cache = {}
+
+    def probe_set():
+        if not probe_cache:
+            data = probe.probe_dataset(env, config.probe_size)
+            probe_cache.update(
+                obs={"camera": data["camera"], "lidar": data["lidar"]},
+                pose=data["pose"],
+                target=data["target"],
+                truth=data["truth"],
+            )
+        return probe_cache
+
+    if rep in STATE_UPDATED:
+        probe_set()
+
+    def probe_states(s_params):
+        """Q-Net inputs [P, n] of the probe observations."""
+        data = jax.tree_util.tree_map(jnp.asarray, probe_set())
+        return features(s_params, data["obs"], data["pose"], data["target"])
+
+    def probe_r2(states):
+        r2 = probe.standardised_r2(states, jnp.asarray(probe_set()["truth"]), config.probe_size // 2)
+        return {f"probe_r2_{k}": r2[i] for i, k in enumerate(probe.TARGETS)}
+
+    def td_probe(s_params, q_params, q_target, replay, hypers):
+        """The TD loss of one fixed replay minibatch, states computed by `s_params` (not read from the cache)."""
+        batch = buffer.sample(replay, jax.random.PRNGKey(TD_PROBE_SEED), config.batch_size)
+        return td_loss(q_params, q_target, dict(batch, s_params=s_params), hypers, use_cache=False)
+
+    def align(s_params, rot, t):
+        """`s_params` whose states are the old ones mapped by ``s @ rot + t`` (the autoencoder's decoder
+        takes the inverse map on its input, so its reconstructions stay the same)."""
+        fuse = s_params["params"]["fuse"]
+        kernel, bias = alignment.fold_into_dense(fuse["kernel"], fuse["bias"], rot, t)
+        out = {**s_params, "params": {**s_params["params"], "fuse": {**fuse, "kernel": kernel, "bias": bias}}}
+        if "decoder" in s_params:
+            dec = dict(s_params["decoder"])
+            for name in ("camera_dense", "lidar_dense"):
+                if name in dec:
+                    k, b = alignment.fold_into_input(dec[name]["kernel"], dec[name]["bias"], rot, t)
+                    dec[name] = {**dec[name], "kernel": k, "bias": b}
+            out["decoder"] = dec
+        return out
+
+    def after_update(old_params, new_params, fractions, q_params, q_target, replay, hypers):
+        """The update's DIAGNOSTICS, and the params the run keeps (aligned onto the old when align_states is on)."""
+        old, new = probe_states(old_params), probe_states(new_params)
+        rot, t, residual, scale_ratio = alignment.procrustes(new, old)
+        on = hypers["align_states"] > 0
+        params = jax.tree_util.tree_map(lambda a, b: jnp.where(on, a, b), align(new_params, rot, t), new_params)
+        states = jnp.where(on, alignment.apply(new, rot, t), new)
+        std = jnp.std(states, 0)
+        td_before = td_probe(old_params, q_params, q_target, replay, hypers)
+        td_after = td_probe(params, q_params, q_target, replay, hypers)
+        diag = {
+            **fractions,
+            "state_norm_mean": jnp.mean(jnp.linalg.norm(states, axis=-1)),
+            "state_std_min": jnp.min(std),
+            "state_std_max": jnp.max(std),
+            "drift_residual": residual,
+            "drift_scale": scale_ratio,
+            "td_jump": td_after - td_before,
+            **probe_r2(states),
+        }
+        return params, {k: diag[k].astype(jnp.float32) for k in DIAGNOSTICS}
+
+    return UpdateDiagnostics(probe_set=probe_set, probe_states=probe_states, probe_r2=probe_r2,
+                             after_update=after_update)
