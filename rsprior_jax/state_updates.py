@@ -28,7 +28,6 @@ from rsprior_jax.state_learning import StateLearning
 
 @dataclasses.dataclass(frozen=True)
 class StateUpdates:
-    due_runs: Callable  # (runs) -> [R] bool
     maybe_state_update: Callable  # (runs) -> runs
     coalesced_state_update: Callable  # (runs, held [R] bool) -> runs
 
@@ -156,5 +155,4 @@ def make_state_updates(
         runs = runs.replace(update_wait=wait)
         return jax.lax.cond(release, lambda r: state_update_of(r, due, True), lambda r: r, runs)
 
-    return StateUpdates(due_runs=due_runs, maybe_state_update=maybe_state_update,
-                        coalesced_state_update=coalesced_state_update)
+    return StateUpdates(maybe_state_update=maybe_state_update, coalesced_state_update=coalesced_state_update)
