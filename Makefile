@@ -12,7 +12,7 @@ lint:
 	$(PY) -m ruff check rsprior_jax tests
 
 test:
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadscope
 
 # make train ENV=env3 [PRESET=tiny] [SEEDS=3]
 train:
