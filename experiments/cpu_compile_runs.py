@@ -23,9 +23,12 @@ def main() -> None:
     p.add_argument("--preset", default="default", help="training preset (default default)")
     p.add_argument("--out", required=True, help="JSON file, written after every size")
     args = p.parse_args()
-    sizes = [int(x) for x in args.runs.split(",")]
-    if not sizes or min(sizes) < 1:
-        p.error("--runs takes positive integers")
+    try:
+        sizes = [int(x) for x in args.runs.split(",")]
+    except ValueError:
+        p.error(f"--runs takes comma-separated positive integers, not {args.runs!r}")
+    if min(sizes) < 1:
+        p.error(f"--runs takes comma-separated positive integers, not {args.runs!r}")
     report = {"what": f"lower and compile of the {args.preset} preset's training chunk (on jax.eval_shape of init) "
                       "per number of vmapped runs, one process, no persistent compile cache",
               "device": jax.devices()[0].device_kind, "jax": jax.__version__, "results": []}
