@@ -20,7 +20,7 @@ from rsprior_jax.train import init_args, make_train
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", default="1,10,1", help="comma-separated numbers of vmapped runs (default 1,10,1)")
-    p.add_argument("--preset", default="default", help="training preset (default default)")
+    p.add_argument("--preset", default="default", choices=sorted(C.PRESETS), help="training preset (default default)")
     p.add_argument("--out", required=True, help="JSON file, written after every size")
     args = p.parse_args()
     try:
