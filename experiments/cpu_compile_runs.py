@@ -14,25 +14,32 @@ import time
 import jax
 
 from rsprior_jax import config as C
+from rsprior_jax.drivers.measure import versions
+from rsprior_jax.rundir import atomic_write
 from rsprior_jax.train import init_args, make_train
+
+
+def _runs(text):
+    try:
+        sizes = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        sizes = ()
+    if not sizes or min(sizes) < 1:
+        raise argparse.ArgumentTypeError(f"--runs {text!r}: give positive integers separated by commas, e.g. 1,10,1.")
+    return sizes
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--runs", default="1,10,1", help="comma-separated numbers of vmapped runs (default 1,10,1)")
+    p.add_argument("--runs", type=_runs, default=(1, 10, 1),
+                   help="comma-separated numbers of vmapped runs (default 1,10,1)")
     p.add_argument("--preset", default="default", choices=sorted(C.PRESETS), help="training preset (default default)")
     p.add_argument("--out", required=True, help="JSON file, written after every size")
     args = p.parse_args()
-    try:
-        sizes = [int(x) for x in args.runs.split(",")]
-    except ValueError:
-        p.error(f"--runs takes comma-separated positive integers, not {args.runs!r}")
-    if min(sizes) < 1:
-        p.error(f"--runs takes comma-separated positive integers, not {args.runs!r}")
     report = {"what": f"lower and compile of the {args.preset} preset's training chunk (on jax.eval_shape of init) "
                       "per number of vmapped runs, one process, no persistent compile cache",
-              "device": jax.devices()[0].device_kind, "jax": jax.__version__, "results": []}
-    for runs in sizes:
+              "device": jax.devices()[0].device_kind, "versions": versions(), "results": []}
+    for runs in args.runs:
         config = C.preset(args.preset).replace(num_seeds=runs)
         t = time.perf_counter()
         trainer = make_train(config)
@@ -46,8 +53,7 @@ def main() -> None:
         compile_s = time.perf_counter() - t
         report["results"].append({"num_runs": runs, "make_s": make_s, "lower_s": lower_s, "compile_s": compile_s})
         print(f"{runs:>4} runs: lower {lower_s:5.1f} s, compile {compile_s:5.1f} s", flush=True)
-        with open(args.out, "w") as f:
-            json.dump(report, f, indent=1)
+        atomic_write(args.out, json.dumps(report, indent=1))
 
 
 if __name__ == "__main__":
