@@ -13,6 +13,7 @@ import os
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
@@ -37,6 +38,25 @@ def _sensor_fn(env):
         return obs["lidar"], obs["camera"], dist, geom
 
     return jax.jit(jax.vmap(one))
+
+
+def _sphere_id(env):
+    """The id of the custom arena's one sphere."""
+    return env.spec.model.geom("ball").id
+
+
+def _mj_ray_camera(env, pose, pixel):
+    """MuJoCo's float64 mj_ray distance of one camera pixel's ray from a pose (x, y, yaw)."""
+    pose = np.asarray(pose, np.float64)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    origin = np.array([pose[0], pose[1], 0.0]) + rot @ np.asarray(env.spec.camera_offset, np.float64)
+    direction = rot @ np.asarray(env._pixels[pixel], np.float64)
+    model = env.spec.model
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    groups = np.asarray(env.spec.visible_groups, np.uint8)
+    return mujoco.mj_ray(model, data, origin, direction, groups, 1, env.spec.robot_body, np.zeros(1, np.int32))
 
 
 def _arena_poses(spec, n_random, seed):
@@ -173,7 +193,16 @@ def test_custom_arena_rotated_low_sphere_tilted_open(tmp_path):
     la, ca, da, ga = (np.asarray(x) for x in _sensor_fn(a)(jnp.asarray(poses)))
     lb, cb, db, gb = (np.asarray(x) for x in _sensor_fn(b)(jnp.asarray(poses)))
     np.testing.assert_allclose(lb, la, atol=TOL, rtol=0)
-    np.testing.assert_allclose(db, da, atol=TOL, rtol=0)
+    # A ray grazing the sphere: float32 mjx.ray's discriminant cancels and can be 1e-5 m off
+    # (seen on one CPU, not another). Where the two differ by more, the box cast must be the one
+    # within TOL of MuJoCo's float64 mj_ray.
+    far = np.argwhere(np.abs(db - da) > TOL)
+    assert len(far) <= 0.001 * db.size, far
+    for n, p in far:
+        assert gb[n, p] == _sphere_id(a), (n, p)
+        np.testing.assert_allclose(db[n, p], _mj_ray_camera(a, poses[n], p), atol=TOL, rtol=0, err_msg=str((n, p)))
+    close = np.abs(db - da) <= TOL
+    np.testing.assert_allclose(db[close], da[close], atol=TOL, rtol=0)
     # Rotated geoms round differently from mjx.ray's matrix product in the last bit: a ray
     # exactly along an edge may pick the neighbouring face or geom. None did here.
     np.testing.assert_array_equal(gb, ga)

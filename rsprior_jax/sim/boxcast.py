@@ -10,7 +10,9 @@ The arithmetic follows ``mujoco.mjx._src.ray`` term by term (same safe division,
 face checks, every face of a box including the far ones, the same order of candidates so
 ``argmin`` breaks ties alike), so distances and geom ids equal ``mjx.ray``'s to float
 rounding where a geom is rotated, and bit for bit where it is axis aligned (all registered
-arenas, on the CPU; ``tests/test_boxcast.py`` asserts 1e-5 m and equal geoms and pixels).
+arenas, on the CPU; ``tests/test_boxcast.py`` asserts 1e-5 m and equal geoms and pixels). One
+departure: the sphere's discriminant is computed without cancellation, so a grazing ray's
+distance is closer to the float64 answer than float32 ``mjx.ray``'s (which can be 1e-5 m off).
 No hit: (-1, -1).
 
 - ``GeomCaster``: 3-D rays (the camera) against planes, spheres and boxes.
@@ -123,10 +125,13 @@ def _plane(size, pnt, vec):
 
 
 def _sphere(size, pnt, vec):
+    """mjx's sphere test, with its discriminant b^2 - a c written as a (r^2 - |perp|^2), where perp
+    is the origin's offset from the ray's closest approach: the same number in exact arithmetic, but
+    without the cancellation of b^2 against a |pnt|^2 that loses digits on grazing rays in float32."""
     a = jnp.sum(vec * vec, -1)
     b = jnp.sum(vec * pnt, -1)
-    c = jnp.sum(pnt * pnt, -1) - size[:, 0] * size[:, 0]
-    det = b * b - a * c
+    perp = pnt - _safe_div(b, a)[..., None] * vec
+    det = a * (size[:, 0] * size[:, 0] - jnp.sum(perp * perp, -1))
     det_2 = jnp.sqrt(jnp.maximum(det, 0))
     x0, x1 = _safe_div(-b - det_2, a), _safe_div(-b + det_2, a)
     x0 = jnp.where((det < MINVAL) | (x0 < 0), jnp.inf, x0)
