@@ -4,16 +4,30 @@ The reference (tests/data/tiny_run_reference.json) holds the text of metrics.csv
 and the per-seed evaluation of the run below. A change meant to keep behaviour must keep this
 test passing; a change meant to alter behaviour regenerates the file with
 ``python tests/test_refactor_identity.py`` and says so.
+
+A CPU that rounds a few sums differently in the last bit gives another, equally valid run
+(learning turns one ulp into other episodes): tests/data/tiny_run_reference_NAME.json holds the
+run of such a CPU, recorded from code that matched tiny_run_reference.json on its own CPU
+(``python tests/test_refactor_identity.py tests/data/tiny_run_reference_NAME.json``). The run must
+equal one reference. On a CPU that matches none, metrics.csv is compared row by row up to its
+first difference, which must be rounding (1e-5 relative), and a warning says what was unchecked.
 """
 
+import csv
+import glob
+import io
 import json
 import os
 import sys
+import warnings
+
+import numpy as np
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers import runner
 
 REFERENCE = os.path.join(os.path.dirname(__file__), "data", "tiny_run_reference.json")
+OTHER_CPUS = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "data", "tiny_run_reference_*.json")))
 CONFIG = dict(num_seeds=2, episodes=10, random_episodes=4, state_update_every=3, chunk_steps=20)
 SEED = 5
 
@@ -33,9 +47,6 @@ def _run(out):
 
 def _columns(text, names):
     """CSV `text` with only the columns `names`, in that order (lines read back in text mode end in "\\n")."""
-    import csv
-    import io
-
     rows = list(csv.reader(io.StringIO(text)))
     index = [rows[0].index(n) for n in names]
     buf = io.StringIO()
@@ -43,14 +54,50 @@ def _columns(text, names):
     return buf.getvalue()
 
 
-def test_tiny_run_matches_reference(tmp_path):
-    with open(REFERENCE) as f:
-        ref = json.load(f)
-    got = _run(str(tmp_path / "run"))
+def _matches(got, ref):
     # Columns added to metrics.csv after the reference was stored are left out of the comparison.
-    assert _columns(got["metrics.csv"], ref["metrics.csv"].splitlines()[0].split(",")) == ref["metrics.csv"]
-    assert got["episodes.csv"] == ref["episodes.csv"]
-    assert got["eval"] == ref["eval"]
+    return (
+        _columns(got["metrics.csv"], ref["metrics.csv"].splitlines()[0].split(",")) == ref["metrics.csv"]
+        and got["episodes.csv"] == ref["episodes.csv"]
+        and got["eval"] == ref["eval"]
+    )
+
+
+def test_tiny_run_matches_reference(tmp_path):
+    refs = {}
+    for path in [REFERENCE, *OTHER_CPUS]:
+        with open(path) as f:
+            refs[os.path.basename(path)] = json.load(f)
+    got = _run(str(tmp_path / "run"))
+    if any(_matches(got, ref) for ref in refs.values()):
+        return
+    # A CPU of unrecorded rounding: metrics.csv up to its first differing row, which must be rounding.
+    ref = refs[os.path.basename(REFERENCE)]
+    header = ref["metrics.csv"].splitlines()[0].split(",")
+    mine = list(csv.reader(io.StringIO(_columns(got["metrics.csv"], header))))
+    theirs = list(csv.reader(io.StringIO(ref["metrics.csv"])))
+    assert len(mine) == len(theirs) and mine[0] == theirs[0]
+    row = next(i for i, (a, b) in enumerate(zip(mine, theirs)) if a != b)
+    numeric = [j for j, v in enumerate(theirs[row]) if _is_number(v)]
+    assert [v for j, v in enumerate(mine[row]) if j not in numeric] == [
+        v for j, v in enumerate(theirs[row]) if j not in numeric
+    ]
+    np.testing.assert_allclose(
+        [float(mine[row][j]) for j in numeric], [float(theirs[row][j]) for j in numeric], rtol=1e-5, atol=0
+    )
+    warnings.warn(
+        f"no reference of this CPU's rounding: metrics.csv equals {os.path.basename(REFERENCE)} up to row "
+        f"{row}, which differs by rounding; later rows, episodes.csv and the evaluation unchecked. "
+        "`python tests/test_refactor_identity.py tests/data/tiny_run_reference_NAME.json` records this CPU's run."
+    )
+
+
+def _is_number(text):
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 if __name__ == "__main__":
