@@ -8,4 +8,6 @@ gpu_start() {
   trap "tar czf '$DEST/$1.tgz' --exclude='*/inflight' -C '$(dirname "$OUT")' '$1'" EXIT
   export RSPRIOR_JAX_CACHE=${RSPRIOR_JAX_CACHE:-/tmp/rsprior_xla}
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
+  python -c "import rliable" 2>/dev/null || echo "gpu_start: no rliable here, so closing summaries and the" \
+    "study's choice step will fail (run files are kept); carry .whl_stats (experiments/device_stats_wheels.sh)" | tee -a "$OUT/gpu.txt" >&2
 }

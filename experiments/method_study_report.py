@@ -65,6 +65,21 @@ def points_of(paths):
     return out
 
 
+def unfinished(paths, arms):
+    """Arms named by the sweep folders' sweep.json (every point of every sweep) that lack some of its seeds,
+    as 'arm (runs/seeds)'."""
+    out = []
+    for d in _sweep_dirs(paths):
+        with open(os.path.join(d, "sweep.json")) as f:
+            manifest = json.load(f)
+        folder = os.path.basename(os.path.normpath(d))
+        for name, _ in manifest.get("points", []) or [("default", {})]:
+            arm = folder + ("" if name == "default" else f"/{name}")
+            if len(arms.get(arm, [])) < manifest["seeds"]:
+                out.append(f"{arm} ({len(arms.get(arm, []))}/{manifest['seeds']})")
+    return out
+
+
 def choose(summary, excluded=("select_camera_only",)):
     """The plan's rule: highest worst-seed success among arms with mean success >= 0.85 (ties by mean);
     if none qualifies, the arm with the highest worst seed. Camera-only arms do not qualify."""
@@ -105,6 +120,9 @@ def main(argv=None):
         raise SystemExit(f"no finished sweep runs under {args.dirs}")
     summary = {name: arm_summary(runs) for name, runs in arms.items()}
     if args.choose:
+        missing = unfinished(args.dirs, arms)
+        if missing:  # the rule is over every arm of the plan: no choice from a part of them
+            raise SystemExit("no choice: not every arm finished its seeds: " + ", ".join(missing))
         arm = choose(summary)
         folder, point, values = points_of(args.dirs)[arm]
         print(f"{folder}|{point}|" + " ".join(f"{k}={v:g}" for k, v in values.items()))
