@@ -201,3 +201,13 @@ def test_the_checker_catches_a_wrong_figure():
     header, rows = tables("| experiment | x |\n| --- | ---: |\n| `a` | 1 |\n\ntext\n")[0]
     assert header == ["experiment", "x"] and key_of(rows[0][0]) == "a"
     assert math.isclose(numbers("1,234.5 and -0.25")[0], 1234.5)
+
+
+def test_method_study_tables_in_results_md_are_the_generated_ones():
+    """The reliability study's tables in RESULTS.md are, row for row, experiments/method_study_report.py's."""
+    text = RESULTS_MD.read_text()
+    for name in ("report_table.md", "select_table.md"):
+        path = ROOT / "results" / "method_study" / name
+        if path.is_file():
+            for row in path.read_text().strip().splitlines():
+                assert row in text, f"{name}: {row[:80]}"
