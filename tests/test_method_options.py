@@ -5,9 +5,7 @@ with every option off reproduces the plain method bit for bit."""
 import glob
 import math
 import os
-import platform
 import sys
-import warnings
 
 import jax
 import jax.numpy as jnp
@@ -18,6 +16,8 @@ from rsprior_jax import alignment, envs, policy, priors, probe
 from rsprior_jax import config as C
 from rsprior_jax.networks import FUSIONS, StateNet
 from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, PRIOR_TERMS, make_train
+
+from cpu_rounding import cpu_description
 
 REFERENCES = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "data", "method_reference*.npz")))
 # The tiny run of the reference: State-Net updates after 4 and 7 episodes.
@@ -343,12 +343,13 @@ def _first_difference(got, ref):
 def test_every_option_off_reproduces_the_plain_method_bit_for_bit():
     """References: this run on the code before the options existed (method_reference.npz), and the
     same run of a later commit that matched it bit for bit there, recorded on a CPU that rounds a few
-    sums differently in the last bit (method_reference_*.npz; python tests/test_method_options.py
-    NAME records one). The run must equal one of them bit for bit.
+    sums differently in the last bit (method_reference_NAME.npz, with its CPU; python
+    tests/test_method_options.py NAME records one). On a CPU with a reference the run must equal it
+    bit for bit; elsewhere it must equal one reference bit for bit.
 
     On a CPU that matches none, a one-ulp difference grows into other episodes within a few chunks
     (learning is chaotic), so the run is compared chunk by chunk up to its first difference, which
-    must be rounding (1e-5 relative), and a warning names what was left unchecked."""
+    must be rounding (1e-5 relative), and the test is skipped with what was left unchecked."""
     got, m = _reference_run()
     assert sorted(m["diagnostics"]) == sorted(DIAGNOSTICS)
     assert all(np.isfinite(np.asarray(v)).all() for v in m["diagnostics"].values())
@@ -357,13 +358,17 @@ def test_every_option_off_reproduces_the_plain_method_bit_for_bit():
     for ref in refs.values():
         assert set(got) <= set(ref.files)
     firsts = {name: _first_difference(got, ref) for name, ref in refs.items()}
+    mine = [name for name, ref in refs.items() if "cpu" in ref.files and str(ref["cpu"]) == cpu_description()]
+    for name in mine:  # this CPU's own reference: bit for bit
+        c, keys = firsts[name]
+        assert c == 8 and not keys, f"differs from {name}, recorded on this CPU, from chunk {c}: {keys}"
     if any(c == 8 and not keys for c, keys in firsts.values()):
         return  # bit for bit equal to one reference
     name, (c, keys) = max(firsts.items(), key=lambda kv: kv[1][0])
     assert c < 8, f"every chunk equals {name} bit for bit, but not the episode log or updates: {keys}"
     for k in keys:
         np.testing.assert_allclose(got[k], refs[name][k], rtol=1e-5, atol=0, err_msg=f"{name}: {k}")
-    warnings.warn(
+    pytest.skip(
         f"no reference of this CPU's rounding: equal to {name} bit for bit up to chunk {c}, whose "
         f"{', '.join(keys)} differ by rounding; chunks {c + 1}-7 and the episode log unchecked. "
         "`python tests/test_method_options.py NAME` records this CPU's reference."
@@ -439,9 +444,5 @@ if __name__ == "__main__":
     path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", f"method_reference_{name}.npz")
     if os.path.exists(path):
         sys.exit(f"{path} exists; choose another NAME.")
-    info = open("/proc/cpuinfo").read() if os.path.exists("/proc/cpuinfo") else ""
-    flags = info.split("flags")[1].split("\n")[0].split() if "flags" in info else []
-    model = info.split("model name")[1].split("\n")[0].strip(" :\t") if "model name" in info else platform.machine()
-    cpu = f"{model}; " + " ".join(f for f in flags if f.startswith(("avx", "fma", "amx")))
-    np.savez(path, cpu=np.array(cpu), jax=np.array(jax.__version__), **_reference_run()[0])
+    np.savez(path, cpu=np.array(cpu_description()), jax=np.array(jax.__version__), **_reference_run()[0])
     print(f"wrote {path}")

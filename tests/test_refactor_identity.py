@@ -8,9 +8,10 @@ test passing; a change meant to alter behaviour regenerates the file with
 A CPU that rounds a few sums differently in the last bit gives another, equally valid run
 (learning turns one ulp into other episodes): tests/data/tiny_run_reference_NAME.json holds the
 run of such a CPU, recorded from code that matched tiny_run_reference.json on its own CPU
-(``python tests/test_refactor_identity.py tests/data/tiny_run_reference_NAME.json``). The run must
-equal one reference. On a CPU that matches none, metrics.csv is compared row by row up to its
-first difference, which must be rounding (1e-5 relative), and a warning says what was unchecked.
+(``python tests/test_refactor_identity.py tests/data/tiny_run_reference_NAME.json``, which stores
+the CPU too). On a CPU with a reference the run must equal it; elsewhere it must equal one
+reference. On a CPU that matches none, metrics.csv is compared row by row up to its first
+difference, which must be rounding (1e-5 relative), and the test is skipped with what was unchecked.
 """
 
 import csv
@@ -19,12 +20,14 @@ import io
 import json
 import os
 import sys
-import warnings
 
 import numpy as np
+import pytest
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers import runner
+
+from cpu_rounding import cpu_description
 
 REFERENCE = os.path.join(os.path.dirname(__file__), "data", "tiny_run_reference.json")
 OTHER_CPUS = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "data", "tiny_run_reference_*.json")))
@@ -63,31 +66,38 @@ def _matches(got, ref):
     )
 
 
+def _first_row_difference(got, ref):
+    """(index of metrics.csv's first row that differs from `ref`'s, or None, the two rows as lists)."""
+    header = ref["metrics.csv"].splitlines()[0].split(",")
+    mine = list(csv.reader(io.StringIO(_columns(got["metrics.csv"], header))))
+    theirs = list(csv.reader(io.StringIO(ref["metrics.csv"])))
+    assert len(mine) == len(theirs) and mine[0] == theirs[0]
+    row = next((i for i, (a, b) in enumerate(zip(mine, theirs)) if a != b), None)
+    return row, (None if row is None else mine[row]), (None if row is None else theirs[row])
+
+
 def test_tiny_run_matches_reference(tmp_path):
     refs = {}
     for path in [REFERENCE, *OTHER_CPUS]:
         with open(path) as f:
             refs[os.path.basename(path)] = json.load(f)
     got = _run(str(tmp_path / "run"))
+    for name, ref in refs.items():  # this CPU's own reference: equal
+        if ref.get("cpu") == cpu_description():
+            assert _matches(got, ref), f"differs from {name}, recorded on this CPU"
     if any(_matches(got, ref) for ref in refs.values()):
         return
     # A CPU of unrecorded rounding: metrics.csv up to its first differing row, which must be rounding.
-    ref = refs[os.path.basename(REFERENCE)]
-    header = ref["metrics.csv"].splitlines()[0].split(",")
-    mine = list(csv.reader(io.StringIO(_columns(got["metrics.csv"], header))))
-    theirs = list(csv.reader(io.StringIO(ref["metrics.csv"])))
-    assert len(mine) == len(theirs) and mine[0] == theirs[0]
-    row = next(i for i, (a, b) in enumerate(zip(mine, theirs)) if a != b)
-    numeric = [j for j, v in enumerate(theirs[row]) if _is_number(v)]
-    assert [v for j, v in enumerate(mine[row]) if j not in numeric] == [
-        v for j, v in enumerate(theirs[row]) if j not in numeric
-    ]
-    np.testing.assert_allclose(
-        [float(mine[row][j]) for j in numeric], [float(theirs[row][j]) for j in numeric], rtol=1e-5, atol=0
-    )
-    warnings.warn(
-        f"no reference of this CPU's rounding: metrics.csv equals {os.path.basename(REFERENCE)} up to row "
-        f"{row}, which differs by rounding; later rows, episodes.csv and the evaluation unchecked. "
+    firsts = {name: _first_row_difference(got, ref) for name, ref in refs.items()}
+    assert all(row is not None for row, _, _ in firsts.values()), "metrics.csv equal, episodes or evaluation not"
+    name, (row, mine, theirs) = max(firsts.items(), key=lambda kv: kv[1][0])
+    numeric = [j for j, v in enumerate(theirs) if _is_number(v)]
+    assert [v for j, v in enumerate(mine) if j not in numeric] == [v for j, v in enumerate(theirs) if j not in numeric]
+    np.testing.assert_allclose([float(mine[j]) for j in numeric], [float(theirs[j]) for j in numeric], rtol=1e-5,
+                               atol=0)
+    pytest.skip(
+        f"no reference of this CPU's rounding: metrics.csv equals {name} up to row {row}, which differs by "
+        "rounding; later rows, episodes.csv and the evaluation unchecked. "
         "`python tests/test_refactor_identity.py tests/data/tiny_run_reference_NAME.json` records this CPU's run."
     )
 
@@ -105,5 +115,7 @@ if __name__ == "__main__":
 
     with tempfile.TemporaryDirectory() as d:
         ref = _run(os.path.join(d, "run"))
+    if len(sys.argv) > 1:  # another CPU's reference names its CPU
+        ref["cpu"] = cpu_description()
     with open(sys.argv[1] if len(sys.argv) > 1 else REFERENCE, "w") as f:
         json.dump(ref, f, indent=1)
