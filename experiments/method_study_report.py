@@ -5,8 +5,8 @@
 
 Each DIR is a sweep folder (or a folder of sweep folders); every (sweep folder, point) is one arm.
 Writes <mode>_arms.json (per arm: per-seed success, crash and diagnostics, mean, IQM and 95%
-stratified-bootstrap intervals, worst seed, probe scores; paired comparisons with the arm
-`--baseline`), <mode>_table.md and <mode>_curves.png.
+stratified-bootstrap intervals, worst seed, probe scores; comparisons with the arm
+`--baseline`, an independent bootstrap over each arm's seeds), <mode>_table.md and <mode>_curves.png.
 """
 
 from __future__ import annotations
@@ -112,7 +112,7 @@ def main(argv=None):
     p.add_argument("mode", help="select or report (names the output files)")
     p.add_argument("dirs", nargs="+")
     p.add_argument("--out", default="results/method_study")
-    p.add_argument("--baseline", default="dynamic", help="arm the others are compared with (paired seeds)")
+    p.add_argument("--baseline", default="dynamic", help="arm the others are compared with")
     p.add_argument("--choose", action="store_true", help="print the arm the plan's choice rule picks and stop")
     args = p.parse_args(argv)
     arms = load_arms(args.dirs)

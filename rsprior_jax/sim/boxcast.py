@@ -12,7 +12,7 @@ face checks, every face of a box including the far ones, the same order of candi
 rounding where a geom is rotated, and bit for bit where it is axis aligned (all registered
 arenas, on the CPU; ``tests/test_boxcast.py`` asserts 1e-5 m and equal geoms and pixels). One
 departure: the sphere's discriminant is computed without cancellation, so a grazing ray's
-distance is closer to the float64 answer than float32 ``mjx.ray``'s (which can be 1e-5 m off).
+distance is closer to the float64 answer than float32 ``mjx.ray``'s (which can be 1e-4 m off or more).
 No hit: (-1, -1).
 
 - ``GeomCaster``: 3-D rays (the camera) against planes, spheres and boxes.
