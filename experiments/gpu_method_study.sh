@@ -7,8 +7,9 @@
 # 2. The plan's choice rule picks an arm from the selection seeds alone
 #    (method_study_report.py --choose); that arm is then trained on the report seeds.
 # All sweeps are processes sharing the GPU. Sweep folders are archived as $OUT/study.tgz.
-# REUSE=DIR: a sweep whose folder in DIR (an earlier call's unpacked study/) holds results.csv is copied,
-# not rerun; the others run as above (same seeds, same arguments), then the choice and the chosen arm.
+# REUSE=DIR: a sweep whose folder in DIR (an earlier call's unpacked study/) holds results.csv is copied
+# and resumed (its finished runs kept; other arguments refused); the others run as above, then the
+# choice and the chosen arm.
 # The choice step needs rliable on the machine (experiments/device_stats_wheels.sh).
 set -u
 source "$(dirname "$0")/gpu_start.sh"
@@ -19,12 +20,16 @@ SEL=${SEL:-8}; REP=${REP:-10}; T=${STUDY_TIMEOUT:-380}
 HERE=$(dirname "$0")
 sweep() {  # sweep NAME BASE_SEED SEEDS [sweep args...]: one sweep folder $OUT/NAME, its log beside it
   local name=$1 base=$2 n=$3; shift 3
-  if [ -n "${REUSE:-}" ] && [ -f "$REUSE/$name/results.csv" ]; then  # finished in an earlier call: kept as it is
-    cp -r "$REUSE/$name" "$OUT/$name" && cp "$REUSE/$name.log" "$OUT/$name.log" 2>/dev/null
-    echo "$name reused from $REUSE"; return
+  local fresh=--overwrite
+  if [ -n "${REUSE:-}" ] && [ -f "$REUSE/$name/results.csv" ]; then
+    # Finished in an earlier call: copied and resumed, so its finished runs are kept, the rest (if any)
+    # train, and a sweep of other arguments is refused.
+    cp -r "$REUSE/$name" "$OUT/$name" || { echo "$name: cannot copy $REUSE/$name" >&2; return 1; }
+    [ -f "$REUSE/$name.log" ] && cp "$REUSE/$name.log" "$OUT/$name.earlier.log"
+    fresh=""; echo "$name: resuming the copy of $REUSE/$name"
   fi
   /usr/bin/time -f "$name %e s wall" timeout -s INT "$T" python -m rsprior_jax.sweep --env env1 --seeds "$n" \
-    --seed "$base" --out "$OUT/$name" --no-progress --overwrite "$@" > "$OUT/$name.log" 2>&1
+    --seed "$base" --out "$OUT/$name" --no-progress $fresh "$@" > "$OUT/$name.log" 2>&1
   echo "$name exit $?: $(tail -n 2 "$OUT/$name.log" | tr '\n' ' ')"
   rm -rf "$OUT/$name/inflight"
 }
