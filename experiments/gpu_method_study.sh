@@ -58,7 +58,8 @@ autoencoder() { sweep report_autoencoder 2000 "$REP" --chunk-size "$REP" --set r
 if [ "${MEM:-0}" -gt 100000 ]; then autoencoder & fi  # ~0.65 GB a run: on a smaller card it waits for the selection
 wait "${pids[@]}"
 if [ "${MEM:-0}" -le 100000 ]; then autoencoder & fi
-choice=$(python "$HERE/method_study_report.py" choose "$OUT"/select_* --baseline select_dynamic --choose)
+expect=select_dynamic; for s in beams40 camera_only rmsnorm_fusion paper; do expect+=",select_$s"; done
+choice=$(python "$HERE/method_study_report.py" choose "$OUT"/select_* --baseline select_dynamic --choose --expect "$expect")
 echo "chosen on the selection seeds: $choice"
 folder=${choice%%|*}; rest=${choice#*|}; point=${rest%%|*}; kv=${rest#*|}
 T=$(( ${CALL_BUDGET:-560} - SECONDS )); [ "$T" -lt 60 ] && T=60  # what is left of the call

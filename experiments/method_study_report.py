@@ -114,13 +114,16 @@ def main(argv=None):
     p.add_argument("--out", default="results/method_study")
     p.add_argument("--baseline", default="dynamic", help="arm the others are compared with")
     p.add_argument("--choose", action="store_true", help="print the arm the plan's choice rule picks and stop")
+    p.add_argument("--expect", default="", help="with --choose: comma-separated sweep folders that must all be there")
     args = p.parse_args(argv)
     arms = load_arms(args.dirs)
     if not arms:
         raise SystemExit(f"no finished sweep runs under {args.dirs}")
     summary = {name: arm_summary(runs) for name, runs in arms.items()}
     if args.choose:
-        missing = unfinished(args.dirs, arms)
+        found = {os.path.basename(os.path.normpath(d)) for d in _sweep_dirs(args.dirs)}
+        missing = [f"{e} (no sweep.json)" for e in args.expect.split(",") if e and e not in found]
+        missing += unfinished(args.dirs, arms)
         if missing:  # the rule is over every arm of the plan: no choice from a part of them
             raise SystemExit("no choice: not every arm finished its seeds: " + ", ".join(missing))
         arm = choose(summary)

@@ -23,9 +23,9 @@ def _sweep(root, name, points, seeds, success):
         (d / "runs" / f"run_{i:05d}.json").write_text(json.dumps(run))
 
 
-def _choose(*dirs):
-    return subprocess.run([sys.executable, SCRIPT, "choose", *map(str, dirs), "--choose"], capture_output=True,
-                          text=True, cwd=ROOT)
+def _choose(*dirs, expect=""):
+    return subprocess.run([sys.executable, SCRIPT, "choose", *map(str, dirs), "--choose", "--expect", expect],
+                          capture_output=True, text=True, cwd=ROOT)
 
 
 def test_choice_rule_and_no_choice_from_part_of_the_arms(tmp_path):
@@ -46,3 +46,6 @@ def test_choice_rule_and_no_choice_from_part_of_the_arms(tmp_path):
     assert "select_dynamic/aligned (1/2)" in r.stderr and "Traceback" not in r.stderr
     arms = R.load_arms([str(tmp_path / "part" / "select_dynamic")])
     assert R.unfinished([str(tmp_path / "part" / "select_dynamic")], arms) == ["select_dynamic/aligned (1/2)"]
+
+    r = _choose(tmp_path / "select_dynamic", tmp_path / "select_paper", expect="select_dynamic,select_beams40")
+    assert r.returncode == 1 and "select_beams40 (no sweep.json)" in r.stderr  # a sweep that never started
