@@ -45,18 +45,18 @@ def _sphere_id(env):
     return env.spec.model.geom("ball").id
 
 
-def _mj_ray_camera(env, pose, pixel):
-    """MuJoCo's float64 mj_ray distance of one camera pixel's ray from a pose (x, y, yaw)."""
+def _ray_sphere_f64(env, pose, pixel):
+    """MuJoCo's float64 distance from a pose (x, y, yaw) along one camera pixel's ray to the sphere alone."""
     pose = np.asarray(pose, np.float64)
     c, s = np.cos(pose[2]), np.sin(pose[2])
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     origin = np.array([pose[0], pose[1], 0.0]) + rot @ np.asarray(env.spec.camera_offset, np.float64)
     direction = rot @ np.asarray(env._pixels[pixel], np.float64)
-    model = env.spec.model
+    model, g = env.spec.model, _sphere_id(env)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    groups = np.asarray(env.spec.visible_groups, np.uint8)
-    return mujoco.mj_ray(model, data, origin, direction, groups, 1, env.spec.robot_body, np.zeros(1, np.int32))
+    return mujoco.mju_rayGeom(data.geom_xpos[g], data.geom_xmat[g], model.geom_size[g], origin, direction,
+                              mujoco.mjtGeom.mjGEOM_SPHERE)
 
 
 def _arena_poses(spec, n_random, seed):
@@ -193,16 +193,18 @@ def test_custom_arena_rotated_low_sphere_tilted_open(tmp_path):
     la, ca, da, ga = (np.asarray(x) for x in _sensor_fn(a)(jnp.asarray(poses)))
     lb, cb, db, gb = (np.asarray(x) for x in _sensor_fn(b)(jnp.asarray(poses)))
     np.testing.assert_allclose(lb, la, atol=TOL, rtol=0)
-    # A ray grazing the sphere: float32 mjx.ray's discriminant cancels and can be 1e-5 m off
+    # A ray grazing the sphere: float32 mjx.ray's discriminant cancels and can be 1e-5 m off or more
     # (seen on one CPU, not another). Where the two differ by more, the box cast must be the one
-    # within TOL of MuJoCo's float64 mj_ray.
-    far = np.argwhere(np.abs(db - da) > TOL)
+    # within TOL of MuJoCo's float64 ray-sphere distance.
+    far = np.argwhere(~(np.abs(db - da) <= TOL))  # NaN counts as far
     assert len(far) <= 0.001 * db.size, far
     for n, p in far:
         assert gb[n, p] == _sphere_id(a), (n, p)
-        np.testing.assert_allclose(db[n, p], _mj_ray_camera(a, poses[n], p), atol=TOL, rtol=0, err_msg=str((n, p)))
-    close = np.abs(db - da) <= TOL
-    np.testing.assert_allclose(db[close], da[close], atol=TOL, rtol=0)
+        np.testing.assert_allclose(db[n, p], _ray_sphere_f64(a, poses[n], p), atol=TOL, rtol=0, err_msg=str((n, p)))
+    ball = np.argwhere(gb == _sphere_id(a))[::97]  # the float64 check itself, on sphere pixels of every kind
+    assert len(ball) >= 3
+    for n, p in ball:
+        np.testing.assert_allclose(db[n, p], _ray_sphere_f64(a, poses[n], p), atol=TOL, rtol=0, err_msg=str((n, p)))
     # Rotated geoms round differently from mjx.ray's matrix product in the last bit: a ray
     # exactly along an edge may pick the neighbouring face or geom. None did here.
     np.testing.assert_array_equal(gb, ga)
