@@ -208,6 +208,6 @@ def test_method_study_tables_in_results_md_are_the_generated_ones():
     text = RESULTS_MD.read_text()
     for name in ("report_table.md", "select_table.md"):
         path = ROOT / "results" / "method_study" / name
-        if path.is_file():
-            for row in path.read_text().strip().splitlines():
-                assert row in text, f"{name}: {row[:80]}"
+        assert path.is_file(), path
+        for row in path.read_text().strip().splitlines():
+            assert row in text, f"{name}: {row[:80]}"
