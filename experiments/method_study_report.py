@@ -47,36 +47,38 @@ def load_arms(paths):
             with open(f) as fh:
                 run = json.load(fh)
             point = run.get("point_name", run.get("point"))
-            name = os.path.basename(os.path.normpath(d)) + ("" if point in ("default", 0, None) else f"/{point}")
+            name = _arm(os.path.basename(os.path.normpath(d)), point)
             arms.setdefault(name, []).append(run)
     return {k: sorted(v, key=lambda r: r["seed"]) for k, v in arms.items()}
 
 
-def points_of(paths):
-    """{arm name: (static folder key, point name, {hyper: value})} from each sweep folder's sweep.json."""
-    out = {}
+def _arm(folder, point):
+    """An arm's name: the sweep folder, and the point unless it is the default."""
+    return folder + ("" if point in ("default", 0, None) else f"/{point}")
+
+
+def _manifests(paths):
+    """(sweep folder name, its sweep.json) for each sweep folder under `paths`."""
     for d in _sweep_dirs(paths):
         with open(os.path.join(d, "sweep.json")) as f:
-            manifest = json.load(f)
-        folder = os.path.basename(os.path.normpath(d))
-        for name, values in manifest.get("points", []):
-            arm = folder + ("" if name == "default" else f"/{name}")
-            out[arm] = (folder.removeprefix("select_"), name, values)
-    return out
+            yield os.path.basename(os.path.normpath(d)), json.load(f)
+
+
+def points_of(paths):
+    """{arm name: (static folder key, point name, {hyper: value})} from each sweep folder's sweep.json."""
+    return {_arm(folder, name): (folder.removeprefix("select_"), name, values)
+            for folder, manifest in _manifests(paths) for name, values in manifest.get("points", [])}
 
 
 def unfinished(paths, arms):
     """Arms named by the sweep folders' sweep.json (every point of every sweep) that lack some of its seeds,
     as 'arm (runs/seeds)'."""
     out = []
-    for d in _sweep_dirs(paths):
-        with open(os.path.join(d, "sweep.json")) as f:
-            manifest = json.load(f)
-        folder = os.path.basename(os.path.normpath(d))
+    for folder, manifest in _manifests(paths):
         for name, _ in manifest.get("points", []) or [("default", {})]:
-            arm = folder + ("" if name == "default" else f"/{name}")
-            if len(arms.get(arm, [])) < manifest["seeds"]:
-                out.append(f"{arm} ({len(arms.get(arm, []))}/{manifest['seeds']})")
+            n = len(arms.get(_arm(folder, name), []))
+            if n < manifest["seeds"]:
+                out.append(f"{_arm(folder, name)} ({n}/{manifest['seeds']})")
     return out
 
 
@@ -121,7 +123,7 @@ def main(argv=None):
         raise SystemExit(f"no finished sweep runs under {args.dirs}")
     summary = {name: arm_summary(runs) for name, runs in arms.items()}
     if args.choose:
-        found = {os.path.basename(os.path.normpath(d)) for d in _sweep_dirs(args.dirs)}
+        found = {folder for folder, _ in _manifests(args.dirs)}
         missing = [f"{e} (no sweep.json)" for e in args.expect.split(",") if e and e not in found]
         missing += unfinished(args.dirs, arms)
         if missing:  # the rule is over every arm of the plan: no choice from a part of them
