@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from rsprior_jax import envs  # noqa: E402
-from rsprior_jax.drivers.measure import versions  # noqa: E402
+from rsprior_jax.drivers.measure import positive_ints, versions  # noqa: E402
 from rsprior_jax.rundir import atomic_write  # noqa: E402
 
 RAYCASTS = ("mjx", "boxes")
@@ -120,20 +120,10 @@ def bench(name, sizes, steps, repeats, seed=0) -> list:
     return rows
 
 
-def _sizes(text):
-    try:
-        sizes = tuple(int(x) for x in text.split(","))
-    except ValueError:
-        sizes = ()
-    if not sizes or min(sizes) < 1:
-        raise argparse.ArgumentTypeError(
-            f"--sizes {text!r}: give positive integers separated by commas, e.g. 256,1024.")
-    return sizes
-
-
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--sizes", type=_sizes, default=(256, 1024), help="batch sizes, comma separated (default 256,1024)")
+    p.add_argument("--sizes", type=positive_ints("--sizes", "256,1024"), default=(256, 1024),
+                   help="batch sizes, comma separated (default 256,1024)")
     p.add_argument("--out", default="results/bench_cpu_boxcast.json", help="raw JSON output path")
     p.add_argument("--env", default="env1", help="arena (default env1)")
     p.add_argument("--steps", type=int, default=10, help="env steps per timed jitted scan (default 10)")

@@ -14,24 +14,14 @@ import time
 import jax
 
 from rsprior_jax import config as C
-from rsprior_jax.drivers.measure import versions
+from rsprior_jax.drivers.measure import positive_ints, versions
 from rsprior_jax.rundir import atomic_write
 from rsprior_jax.train import init_args, make_train
 
 
-def _runs(text):
-    try:
-        sizes = tuple(int(x) for x in text.split(","))
-    except ValueError:
-        sizes = ()
-    if not sizes or min(sizes) < 1:
-        raise argparse.ArgumentTypeError(f"--runs {text!r}: give positive integers separated by commas, e.g. 1,10,1.")
-    return sizes
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--runs", type=_runs, default=(1, 10, 1),
+    p.add_argument("--runs", type=positive_ints("--runs", "1,10,1"), default=(1, 10, 1),
                    help="comma-separated numbers of vmapped runs (default 1,10,1)")
     p.add_argument("--preset", default="default", choices=sorted(C.PRESETS), help="training preset (default default)")
     p.add_argument("--out", required=True, help="JSON file, written after every size")

@@ -66,7 +66,7 @@ from rsprior_jax.drivers.baseline import SequentialNavEnv, run_sequential
 from rsprior_jax.drivers.bench_profile import bench_profile
 from rsprior_jax.drivers.bench_state_update import bench_state_update, check_state_update
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
-from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, program_memory, rates_of, versions
+from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, positive_ints, program_memory, rates_of, versions
 from rsprior_jax.rundir import atomic_write
 from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.train import init_args, make_train
@@ -183,17 +183,13 @@ def bench_sequential_train(config, steps: int, seed: int = 0, episode_length: fl
             "estimated_run_wall_s": config.episodes * L * per_step}
 
 
-def _ints(text):
-    return tuple(int(x) for x in text.split(",") if x.strip())
-
-
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog="python -m rsprior_jax.bench", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="env1", help="registered env name or arena MJCF path (default env1)")
     p.add_argument("--physics", default=",".join(("kinematic", "mjx")),
                    help="comma-separated physics backends (default kinematic,mjx)")
-    p.add_argument("--batch-sizes", type=_ints, default=None,
+    p.add_argument("--batch-sizes", type=positive_ints("--batch-sizes", "256,1024"), default=None,
                    help=f"comma-separated batch sizes (default {','.join(map(str, FULL['batch_sizes']))}; "
                         f"quick {','.join(map(str, QUICK['batch_sizes']))})")
     p.add_argument("--scan-length", type=int, default=None,
@@ -221,7 +217,7 @@ def parse_args(argv=None):
                    help="training preset of the train/runs sections (default default; quick tiny)")
     p.add_argument("--episodes", type=int, default=None,
                    help="episode budget of the train/runs sections (default: the preset's)")
-    p.add_argument("--runs", type=_ints, default=None,
+    p.add_argument("--runs", type=positive_ints("--batch-sizes", "256,1024"), default=None,
                    help=f"numbers of vmapped runs of the runs section (default {','.join(map(str, FULL['runs']))}; "
                         f"quick {','.join(map(str, QUICK['runs']))})")
     p.add_argument("--seq-train-steps", type=int, default=None, help="steps of the sequential training baseline")
@@ -246,8 +242,6 @@ def parse_args(argv=None):
     for name in ("scan_length", "repeats", "seq_steps"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be at least 1")
-    if not args.batch_sizes or min(args.batch_sizes) < 1:
-        p.error("--batch-sizes needs positive integers")
     return args
 
 

@@ -1,9 +1,10 @@
 """What every benchmark section shares: warm-up count, rates, the device and package versions, timing
-of one compiled function, the compiled program's memory."""
+of one compiled function, the compiled program's memory, and the parser of a comma-separated size list."""
 
 from __future__ import annotations
 
 import importlib.metadata
+import argparse
 import os
 import platform
 import statistics
@@ -12,6 +13,20 @@ import time
 import jax
 
 WARMUP_RUNS = 2
+
+
+def positive_ints(flag: str, example: str):
+    """An argparse ``type`` for ``flag``: positive integers separated by commas, e.g. ``example``."""
+    def parse(text: str) -> tuple[int, ...]:
+        try:
+            values = tuple(int(x) for x in text.split(",") if x.strip())
+        except ValueError:
+            values = ()
+        if not values or min(values) < 1:
+            raise argparse.ArgumentTypeError(
+                f"{flag} {text!r}: give positive integers separated by commas, e.g. {example}.")
+        return values
+    return parse
 
 
 def rates_of(times, n_steps) -> dict:
