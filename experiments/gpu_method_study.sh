@@ -11,6 +11,9 @@
 # and resumed (its finished runs kept; other arguments refused); the others run as above, then the
 # choice and the chosen arm.
 # The choice step needs rliable on the machine (experiments/device_stats_wheels.sh).
+# DRY_RUN=1: every sweep at the tiny preset, 12 episodes, a State-Net update every 4 (the `paper` arm
+# becomes tiny too): the script's whole flow in minutes on a CPU, e.g.
+#   DRY_RUN=1 SEL=2 REP=2 STUDY_TIMEOUT=900 CALL_BUDGET=1500 OUT=/tmp/dry bash experiments/gpu_method_study.sh
 set -u
 source "$(dirname "$0")/gpu_start.sh"
 gpu_start study
@@ -18,6 +21,7 @@ trap 'exit 143' TERM  # a stop still archives what finished (gpu_start's EXIT tr
 export XLA_PYTHON_CLIENT_PREALLOCATE=false OMP_NUM_THREADS=2
 SEL=${SEL:-8}; REP=${REP:-10}; T=${STUDY_TIMEOUT:-380}
 HERE=$(dirname "$0")
+DRY_SET=(random_episodes=4 state_update_every=4)
 sweep() {  # sweep NAME BASE_SEED SEEDS [sweep args...]: one sweep folder $OUT/NAME, its log beside it
   local name=$1 base=$2 n=$3; shift 3
   local fresh=--overwrite
@@ -28,8 +32,15 @@ sweep() {  # sweep NAME BASE_SEED SEEDS [sweep args...]: one sweep folder $OUT/N
     [ -f "$REUSE/$name.log" ] && cp "$REUSE/$name.log" "$OUT/$name.earlier.log"
     fresh=""; echo "$name: resuming the copy of $REUSE/$name"
   fi
+  local extra=("$@")
+  if [ "${DRY_RUN:-0}" = 1 ]; then  # --set takes one list: the dry run's fields join the arm's
+    extra=(); local had=0
+    for a in "$@"; do extra+=("$a"); [ "$a" = --set ] && { extra+=("${DRY_SET[@]}"); had=1; }; done
+    [ "$had" = 1 ] || extra+=(--set "${DRY_SET[@]}")
+    extra+=(--preset tiny --episodes 12)
+  fi
   /usr/bin/time -f "$name %e s wall" timeout -s INT "$T" python -m rsprior_jax.sweep --env env1 --seeds "$n" \
-    --seed "$base" --out "$OUT/$name" --no-progress $fresh "$@" > "$OUT/$name.log" 2>&1
+    --seed "$base" --out "$OUT/$name" --no-progress $fresh "${extra[@]}" > "$OUT/$name.log" 2>&1
   echo "$name exit $?: $(tail -n 2 "$OUT/$name.log" | tr '\n' ' ')"
   rm -rf "$OUT/$name/inflight"
 }
