@@ -143,3 +143,17 @@ def test_a_stopped_bench_keeps_what_it_measured_in_its_json(tmp_path, monkeypatc
         bench.main(["--sections", "env", "--physics", "kinematic", "--batch-sizes", "4", "--json", str(out)])
     kept = json.loads(out.read_text())
     assert kept["partial"] is True and kept["sequential"] == {"steps_per_s": {"median": 2.0}} and kept["env"] == []
+
+
+def test_bad_size_lists_are_refused_with_one_sentence(capsys):
+    import pytest
+
+    from rsprior_jax.drivers import bench
+    assert bench.parse_args(["--batch-sizes", "4,8", "--runs", "1,3"]).batch_sizes == (4, 8)
+    for flag, text in (("--batch-sizes", "0"), ("--batch-sizes", "4,x"), ("--runs", "-1"), ("--runs", ",")):
+        with pytest.raises(SystemExit) as e:
+            bench.parse_args([flag, text])
+        assert e.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()[-1]
+        assert err.endswith(f"{flag} {text!r}: give positive integers separated by commas, e.g. "
+                            f"{'256,1024' if flag == '--batch-sizes' else '1,10'}."), err

@@ -217,7 +217,7 @@ def parse_args(argv=None):
                    help="training preset of the train/runs sections (default default; quick tiny)")
     p.add_argument("--episodes", type=int, default=None,
                    help="episode budget of the train/runs sections (default: the preset's)")
-    p.add_argument("--runs", type=positive_ints("--batch-sizes", "256,1024"), default=None,
+    p.add_argument("--runs", type=positive_ints("--runs", "1,10"), default=None,
                    help=f"numbers of vmapped runs of the runs section (default {','.join(map(str, FULL['runs']))}; "
                         f"quick {','.join(map(str, QUICK['runs']))})")
     p.add_argument("--seq-train-steps", type=int, default=None, help="steps of the sequential training baseline")

@@ -3,8 +3,8 @@ of one compiled function, the compiled program's memory, and the parser of a com
 
 from __future__ import annotations
 
-import importlib.metadata
 import argparse
+import importlib.metadata
 import os
 import platform
 import statistics
