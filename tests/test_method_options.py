@@ -17,7 +17,7 @@ from rsprior_jax import config as C
 from rsprior_jax.networks import FUSIONS, StateNet
 from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, PRIOR_TERMS, make_train
 
-from cpu_rounding import cpu_description
+from cpu_rounding import cpu_description, equals_a_reference
 
 REFERENCES = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "data", "method_reference*.npz")))
 # The tiny run of the reference: State-Net updates after 4 and 7 episodes.
@@ -358,12 +358,9 @@ def test_every_option_off_reproduces_the_plain_method_bit_for_bit():
     for ref in refs.values():
         assert set(got) <= set(ref.files)
     firsts = {name: _first_difference(got, ref) for name, ref in refs.items()}
-    mine = [name for name, ref in refs.items() if "cpu" in ref.files and str(ref["cpu"]) == cpu_description()]
-    for name in mine:  # this CPU's own reference: bit for bit
-        c, keys = firsts[name]
-        assert c == 8 and not keys, f"differs from {name}, recorded on this CPU, from chunk {c}: {keys}"
-    if any(c == 8 and not keys for c, keys in firsts.values()):
-        return  # bit for bit equal to one reference
+    differences = {name: "" if c == 8 and not keys else f"from chunk {c}: {keys}" for name, (c, keys) in firsts.items()}
+    if equals_a_reference(refs, differences):
+        return  # bit for bit equal to one reference (this CPU's own, where it has one)
     name, (c, keys) = max(firsts.items(), key=lambda kv: kv[1][0])
     assert c < 8, f"every chunk equals {name} bit for bit, but not the episode log or updates: {keys}"
     for k in keys:

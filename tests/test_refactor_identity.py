@@ -27,7 +27,7 @@ import pytest
 from rsprior_jax import config as C
 from rsprior_jax.drivers import runner
 
-from cpu_rounding import cpu_description
+from cpu_rounding import cpu_description, equals_a_reference
 
 REFERENCE = os.path.join(os.path.dirname(__file__), "data", "tiny_run_reference.json")
 OTHER_CPUS = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "data", "tiny_run_reference_*.json")))
@@ -82,11 +82,10 @@ def test_tiny_run_matches_reference(tmp_path):
         with open(path) as f:
             refs[os.path.basename(path)] = json.load(f)
     got = _run(str(tmp_path / "run"))
-    for name, ref in refs.items():  # this CPU's own reference: equal
-        if ref.get("cpu") == cpu_description():
-            assert _matches(got, ref), f"differs from {name}, recorded on this CPU"
-    if any(_matches(got, ref) for ref in refs.values()):
-        return
+    differences = {name: "" if _matches(got, ref) else "metrics.csv, episodes.csv or the evaluation"
+                   for name, ref in refs.items()}
+    if equals_a_reference(refs, differences):
+        return  # equal to one reference (this CPU's own, where it has one)
     # A CPU of unrecorded rounding: metrics.csv up to its first differing row, which must be rounding.
     firsts = {name: _first_row_difference(got, ref) for name, ref in refs.items()}
     assert all(row is not None for row, _, _ in firsts.values()), "metrics.csv equal, episodes or evaluation not"
