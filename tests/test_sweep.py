@@ -207,7 +207,7 @@ def test_bad_points_on_the_cli_touch_nothing(tmp_path, extra, message):
     assert not out.exists()
 
 
-def test_point_sweep_names_points_and_keeps_diagnostics(tmp_path):
+def test_point_sweep_names_points_and_keeps_diagnostics(tmp_path, monkeypatch, capsys):
     out = tmp_path / "points"
     args = [a for a in ARGS if a not in ("--grid", GRID)]
     cmd = [sys.executable, "-m", "rsprior_jax.sweep", *args, "--out", str(out),
@@ -238,3 +238,11 @@ def test_point_sweep_names_points_and_keeps_diagnostics(tmp_path):
         assert float(p["success_mean"]) == pytest.approx(np.mean(seeds))
         assert float(p["success_mean_lo"]) <= float(p["success_mean"]) <= float(p["success_mean_hi"])
     assert (out / "points.png").is_file()
+
+    # The same command on the finished folder writes the report again and builds no trainer.
+    table = (out / "results.csv").read_text()
+    os.remove(out / "summary.md")
+    monkeypatch.setattr(sweep, "make_train", lambda *a, **k: pytest.fail("a finished sweep built a trainer"))
+    assert sweep.main(cmd[3:]) == 0
+    assert "4 of 4 runs done, 0 chunk(s) to go" in capsys.readouterr().out
+    assert (out / "results.csv").read_text() == table and "| weak_causality |" in (out / "summary.md").read_text()

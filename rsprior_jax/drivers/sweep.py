@@ -259,6 +259,8 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
     chunks = [todo[i:i + chunk_size] for i in range(0, len(todo), chunk_size)]
     if len(todo) < total:
         log(f"resuming {out}: {total - len(todo)} of {total} runs done, {len(chunks)} chunk(s) to go")
+    if not todo:  # every run finished: the report alone, no trainer (its probe set) and nothing compiled
+        return write_report(sweep, out) if lead else []
     trainer = make_train(sweep.config.replace(num_seeds=chunk_size // D))
     init, chunk_fn = _compiled(trainer, mesh)
     limit = chunk_limit(sweep.config, trainer.env.config.max_steps)
