@@ -31,7 +31,8 @@ depend on the chunk it landed in or the number of devices.
 
 Sweep folder::
 
-    sweep.json        the arguments (a rerun must match them; then finished runs are skipped)
+    sweep.json        the arguments (a rerun must match them; then finished runs are skipped, and a
+                      rerun with every run finished only writes the report files below again)
     runs/run_NNNNN.json   one file per finished run (written atomically when its chunk ends): point
                       (index), point_name, seed, hypers, the outcome (success_rate, crash_ratio, ...),
                       state_updates, diagnostics (the last State-Net update's, ``train.DIAGNOSTICS``;
