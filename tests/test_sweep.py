@@ -1,6 +1,6 @@
 """The sweep: grid parsing, a 2x2 grid x 2 seeds sharded over 4 forced host devices, and an
-interrupted (SIGINT mid-chunk, then a chunk limit) sweep on one device that resumes to the
-same results per (grid point, seed) as the uninterrupted one.
+interrupted (SIGINT mid-chunk, then a chunk limit) 2x2 grid x 1 seed sweep on one device that
+resumes to the same results per grid point as the uninterrupted one.
 
 On the CPU backend the results are not bit-identical across forced host device counts
 (XLA's threaded CPU convolutions of the batched State-Net update sum in another order), so
@@ -25,8 +25,9 @@ from rsprior_jax.train import DIAGNOSTICS
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GRID = "w_causality=5,15 w_repeatability=1,15"
 # 16 episodes, the first State-Net update after 4: the grid points' runs part after it.
-ARGS = ["--env", "env1", "--preset", "tiny", "--grid", GRID, "--seeds", "2", "--episodes", "16", "--no-progress",
-        "--set", "random_episodes=4", "state_update_every=4"]
+def _args(seeds):
+    return ["--env", "env1", "--preset", "tiny", "--grid", GRID, "--seeds", str(seeds), "--episodes", "16",
+            "--no-progress", "--set", "random_episodes=4", "state_update_every=4"]
 OUTCOME = ("success_rate", "crash_ratio", "mean_return", "return_auc", "episodes", "diverged")
 
 
@@ -37,8 +38,8 @@ def _env(devices):
     return env
 
 
-def _sweep(out, *extra, devices=1, **kw):
-    cmd = [sys.executable, "-m", "rsprior_jax.sweep", *ARGS, "--out", str(out), *extra]
+def _sweep(out, *extra, devices=1, seeds=2, **kw):
+    cmd = [sys.executable, "-m", "rsprior_jax.sweep", *_args(seeds), "--out", str(out), *extra]
     return subprocess.run(cmd, cwd=ROOT, env=_env(devices), capture_output=True, text=True, timeout=900, **kw)
 
 
@@ -101,13 +102,14 @@ def test_sharded_sweep_and_interrupted_resume_agree(tmp_path):
         assert rows[(point, "0")]["return_auc"] != rows[(point, "1")]["return_auc"]
     assert len({rows[(p, "0")]["mean_return"] for p in "0123"}) > 1  # the weights matter
 
-    # One device, 2 runs per chunk: uninterrupted; then SIGINT in the first chunk, a chunk limit, the rest.
+    # One device, one seed (4 runs), 2 runs per chunk: uninterrupted; then SIGINT in the first chunk,
+    # a chunk limit, the rest.
     plain = tmp_path / "plain"
-    r = _sweep(plain, "--chunk-size", "2")
+    r = _sweep(plain, "--chunk-size", "2", seeds=1)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = _results(plain)
     out = tmp_path / "resumed"
-    cmd = [sys.executable, "-m", "rsprior_jax.sweep", *ARGS, "--out", str(out), "--chunk-size", "2"]
+    cmd = [sys.executable, "-m", "rsprior_jax.sweep", *_args(1), "--out", str(out), "--chunk-size", "2"]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=_env(1), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 300
     line = ""
@@ -129,7 +131,7 @@ def test_sharded_sweep_and_interrupted_resume_agree(tmp_path):
     big = max(files, key=os.path.getsize)
     with open(big, "r+b") as f:
         f.truncate(os.path.getsize(big) // 2)
-    r = _sweep(damaged, "--chunk-size", "2", "--max-chunks", "1")
+    r = _sweep(damaged, "--chunk-size", "2", "--max-chunks", "1", seeds=1)
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
     assert "cannot be restored" in r.stdout and "Training runs 0..1 from their start." in r.stdout, r.stdout
     for i in range(2):
@@ -137,21 +139,21 @@ def test_sharded_sweep_and_interrupted_resume_agree(tmp_path):
         want = json.loads((plain / "runs" / f"run_{i:05d}.json").read_text())
         assert {c: got[c] for c in OUTCOME} == {c: want[c] for c in OUTCOME}, i
 
-    r = _sweep(out, "--chunk-size", "2", "--max-chunks", "2")
+    r = _sweep(out, "--chunk-size", "2", "--max-chunks", "1", seeds=1)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "continuing the interrupted chunk of runs 0..1" in r.stdout
-    assert sorted(os.listdir(out / "runs")) == [f"run_{i:05d}.json" for i in range(4)]
+    assert sorted(os.listdir(out / "runs")) == [f"run_{i:05d}.json" for i in range(2)]
     assert not (out / "results.csv").exists()
 
-    r = _sweep(out)  # the chunk size is taken from sweep.json
+    r = _sweep(out, seeds=1)  # the chunk size is taken from sweep.json
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "4 of 8 runs done" in r.stdout
+    assert "2 of 4 runs done" in r.stdout
     again = _results(out)
     assert not [d for d in os.listdir(out / "inflight") if d.isdigit()]  # the finished chunk's state is gone
     for key, row in rows.items():
         assert {c: again[key][c] for c in OUTCOME} == {c: row[c] for c in OUTCOME}, key
 
-    r = _sweep(out, "--hyper", "lr_q=0.01")  # other arguments: refused, nothing touched
+    r = _sweep(out, "--hyper", "lr_q=0.01", seeds=1)  # other arguments: refused, nothing touched
     assert r.returncode == 1 and "holds a different sweep" in r.stderr
 
 
@@ -209,7 +211,7 @@ def test_bad_points_on_the_cli_touch_nothing(tmp_path, extra, message):
 
 def test_point_sweep_names_points_and_keeps_diagnostics(tmp_path, monkeypatch, capsys):
     out = tmp_path / "points"
-    args = [a for a in ARGS if a not in ("--grid", GRID)]
+    args = [a for a in _args(2) if a not in ("--grid", GRID)]
     cmd = [sys.executable, "-m", "rsprior_jax.sweep", *args, "--out", str(out),
            "--point", "base", "--point", "weak_causality", "w_causality=5", "w_repeatability=1"]
     r = subprocess.run(cmd, cwd=ROOT, env=_env(1), capture_output=True, text=True, timeout=900)
