@@ -24,11 +24,13 @@ from rsprior_jax.train import DIAGNOSTICS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GRID = "w_causality=5,15 w_repeatability=1,15"
-# 16 episodes, the first State-Net update after 4: the grid points' runs part after it.
+OUTCOME = ("success_rate", "crash_ratio", "mean_return", "return_auc", "episodes", "diverged")
+
+
 def _args(seeds):
+    # 16 episodes, the first State-Net update after 4: the grid points' runs part after it.
     return ["--env", "env1", "--preset", "tiny", "--grid", GRID, "--seeds", str(seeds), "--episodes", "16",
             "--no-progress", "--set", "random_episodes=4", "state_update_every=4"]
-OUTCOME = ("success_rate", "crash_ratio", "mean_return", "return_auc", "episodes", "diverged")
 
 
 def _env(devices):
