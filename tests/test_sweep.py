@@ -40,9 +40,13 @@ def _env(devices):
     return env
 
 
+def _cmd(out, *extra, seeds=2):
+    return [sys.executable, "-m", "rsprior_jax.sweep", *_args(seeds), "--out", str(out), *extra]
+
+
 def _sweep(out, *extra, devices=1, seeds=2, **kw):
-    cmd = [sys.executable, "-m", "rsprior_jax.sweep", *_args(seeds), "--out", str(out), *extra]
-    return subprocess.run(cmd, cwd=ROOT, env=_env(devices), capture_output=True, text=True, timeout=900, **kw)
+    return subprocess.run(_cmd(out, *extra, seeds=seeds), cwd=ROOT, env=_env(devices), capture_output=True, text=True,
+                          timeout=900, **kw)
 
 
 def _results(out):
@@ -111,8 +115,8 @@ def test_sharded_sweep_and_interrupted_resume_agree(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     rows = _results(plain)
     out = tmp_path / "resumed"
-    cmd = [sys.executable, "-m", "rsprior_jax.sweep", *_args(1), "--out", str(out), "--chunk-size", "2"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=_env(1), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(_cmd(out, "--chunk-size", "2", seeds=1), cwd=ROOT, env=_env(1), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 300
     line = ""
     while "training runs" not in line and time.time() < deadline:
