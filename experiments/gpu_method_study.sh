@@ -44,7 +44,11 @@ sweep() {  # sweep NAME BASE_SEED SEEDS [sweep args...]: one sweep folder $OUT/N
   echo "$name exit $?: $(tail -n 2 "$OUT/$name.log" | tr '\n' ' ')"
   rm -rf "$OUT/$name/inflight"
 }
-declare -A STATIC=([dynamic]="" [beams40]="--env-set n_beams=40" [camera_only]="--set modality=camera"
+# The study compared variants of the State-Net's plain concatenation (fusion=concat, the default until
+# 2026-12-21, when this study made rmsnorm the default): every arm but rmsnorm_fusion sets it, so the
+# study reruns as it ran.
+declare -A STATIC=([dynamic]="--set fusion=concat" [beams40]="--env-set n_beams=40 --set fusion=concat"
+                   [camera_only]="--set modality=camera fusion=concat"
                    [rmsnorm_fusion]="--set fusion=rmsnorm" [paper]="--preset paper")
 POINTS=("default" "quantile_10_30 dynamics_pair_frac=0.1 causality_pair_frac=0.3"
         "no_dynamics_priors w_proportionality=0 w_repeatability=0" "two_updates max_state_updates=2"
@@ -55,7 +59,7 @@ if [ -n "${POINTS_ONLY:-}" ]; then  # POINTS_ONLY="NAME ...": only these dynamic
 fi
 args=(); for p in "${POINTS[@]}"; do args+=(--point $p); done
 pids=()
-sweep select_dynamic 1000 "$SEL" --chunk-size "${DYN_CHUNK:-$(( ${#POINTS[@]} * SEL ))}" "${args[@]}" & pids+=($!)
+sweep select_dynamic 1000 "$SEL" --chunk-size "${DYN_CHUNK:-$(( ${#POINTS[@]} * SEL ))}" ${STATIC[dynamic]} "${args[@]}" & pids+=($!)
 # ONLY_DYNAMIC=1: the dynamic arms on the selection seeds alone (a short call)
 [ "${ONLY_DYNAMIC:-0}" = 1 ] && { wait "${pids[@]}"; exit 0; }
 for s in beams40 camera_only rmsnorm_fusion paper; do
@@ -63,9 +67,9 @@ for s in beams40 camera_only rmsnorm_fusion paper; do
 done
 # SELECT_ONLY=1: every arm on the selection seeds, no report seeds and no choice (a short call)
 [ "${SELECT_ONLY:-0}" = 1 ] && { wait "${pids[@]}"; exit 0; }
-sweep report_current_default 2000 "$REP" --chunk-size "$REP" --point default &
+sweep report_current_default 2000 "$REP" --chunk-size "$REP" ${STATIC[dynamic]} --point default &
 MEM=$(nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits | head -n 1)
-autoencoder() { sweep report_autoencoder 2000 "$REP" --chunk-size "$REP" --set representation=autoencoder --point default; }
+autoencoder() { sweep report_autoencoder 2000 "$REP" --chunk-size "$REP" --set representation=autoencoder fusion=concat --point default; }
 if [ "${MEM:-0}" -gt 100000 ]; then autoencoder & fi  # ~0.65 GB a run: on a smaller card it waits for the selection
 wait "${pids[@]}"
 if [ "${MEM:-0}" -le 100000 ]; then autoencoder & fi

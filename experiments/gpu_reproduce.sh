@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The reproduction on one GPU (default preset: 1200 episodes x 3 seeds per experiment), with
+# The reproduction on one GPU (default preset: 1200 episodes x 10 seeds per experiment), with
 # JOBS experiments at a time (default 6, each its own process); extra arguments go to
 # reproduce (e.g. --studies priors,baselines). The report and the run folders live in
 # REPRO_DIR (default /tmp/rsprior_reproduce: outside the repository, so that a warm machine

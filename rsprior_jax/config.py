@@ -100,11 +100,13 @@ class TrainConfig:
     """
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
-    fusion: str = "concat"
+    fusion: str = "rmsnorm"
     """How the State-Net's last layer combines its branches' n-dim predictions: 'concat' (as they are), 'layernorm'
     (each normalised to zero mean and unit variance over its n entries, no learned scale or shift: drops 2 of n
     degrees of freedom per branch) or 'rmsnorm' (each divided by its root-mean-square: drops only its scale). Per
-    sample, deterministic, no new parameters.
+    sample, deterministic, no new parameters. The default since 2026-12-21 is 'rmsnorm', chosen by the reliability
+    study of the priors (results/method_study/PLAN.md, RESULTS.md); 'concat' (the paper's plain concatenation, the
+    `paper` preset's) was the default before.
     """
     lidar_hidden: int = 0
     """Width of the LiDAR branch's dense layer; 0: the same as ``hidden``."""
@@ -234,6 +236,11 @@ def hypers(**overrides) -> dict[str, Any]:
     return {k: jnp.float32(v) for k, v in h.items()}
 
 
+# Config fields whose default changed: the value a stored config (run folder, sweep manifest, policy file) that
+# predates the field ran with. A field missing from such a file takes this value, not today's default.
+PREDATED_FIELDS = {"fusion": "concat"}
+
+
 PRESETS = {
     # One GPU: 10 seeds x 16 envs, the paper's 1200-episode budget per run.
     "default": TrainConfig(),
@@ -267,6 +274,7 @@ PRESETS = {
         state_update_steps=2000,
         state_batch_size=256,  # the authors' batch
         small_out_init=True,  # the authors' zero-init of the last layer, near zero (exact zero never learns)
+        fusion="concat",  # the paper's plain concatenation of the two branches' predictions
         env_overrides=(("n_beams", 40),),  # the authors fed 40 LiDAR beams
     ),
 }

@@ -29,6 +29,10 @@ from flax import traverse_util
 
 from rsprior_jax.networks import QNet, StateNet, pose_features
 
+# config.PREDATED_FIELDS["fusion"]: the fusion of a policy file written before the field existed (config is not
+# imported here: it needs MuJoCo, which a policy does not).
+PREDATED_FUSION = "concat"
+
 FORMAT = "rsprior_jax.policy/1"
 CONFIG_ENTRY = "config.json"
 NETS = ("state_net", "q_net")
@@ -87,8 +91,9 @@ class Policy:
             # Fields of the State-Net added later are read from the stored train config, at their defaults
             # in files written before them.
             train_config = config.get("train_config") or {}
+            fusion = train_config.get("fusion", PREDATED_FUSION)
             self.state_net = StateNet(int(config["state_dim"]), config["modality"], int(config["hidden"]),
-                                      self.lidar_max_range, fusion=train_config.get("fusion", "concat"),
+                                      self.lidar_max_range, fusion=fusion,
                                       lidar_hidden=int(train_config.get("lidar_hidden", 0)))
             self.q_net = QNet(int(config["num_actions"]), tuple(config["q_hidden"]))
         except (KeyError, TypeError, ValueError) as e:

@@ -31,7 +31,7 @@ import time
 import jax
 import numpy as np
 
-from rsprior_jax.config import TrainConfig, hypers as checked_hypers
+from rsprior_jax.config import PREDATED_FIELDS, TrainConfig, hypers as checked_hypers
 from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, PRIOR_TERMS, init_args, make_train
 
 EPISODE_COLUMNS = ("seed", "episode", *LOG_FIELDS)
@@ -185,7 +185,7 @@ def load_config(out: str) -> tuple[TrainConfig, dict, int]:
     if not isinstance(payload, dict) or not {"config", "hypers", "seed"} <= set(payload) \
             or not isinstance(payload["config"], dict) or not isinstance(payload["hypers"], dict):
         raise RunFolderError(f"{path} is not the config of a run: it needs the objects config and hypers and a seed.")
-    cfg = dict(payload["config"])
+    cfg = {**PREDATED_FIELDS, **payload["config"]}  # a field the file predates: the value it ran with
     unknown = sorted(set(cfg) - {f.name for f in dataclasses.fields(TrainConfig)})
     if unknown:
         raise RunFolderError(f"{path} has unknown config field(s) {', '.join(unknown)}; it was not written by "

@@ -21,7 +21,8 @@ from cpu_rounding import cpu_description, equals_a_reference
 
 REFERENCES = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "data", "method_reference*.npz")))
 # The tiny run of the reference: State-Net updates after 4 and 7 episodes.
-RUN = dict(num_seeds=1, episodes=10, random_episodes=4, state_update_every=3, chunk_steps=25)
+# fusion="concat": the references were recorded with it (the default until 2026-12-21; the plain method).
+RUN = dict(num_seeds=1, episodes=10, random_episodes=4, state_update_every=3, chunk_steps=25, fusion="concat")
 TINY_ENV = dict(n_beams=40, max_steps=60)
 
 
@@ -306,6 +307,27 @@ def test_new_hyperparameters_are_checked():
     assert (paper.random_episodes, paper.state_update_every, dict(paper.env_overrides)["n_beams"]) == (200, 200, 40)
     with pytest.raises(ValueError, match="fusion"):
         C.preset("tiny", fusion="sum")
+
+
+def test_fusion_default_and_files_that_predate_the_field(tmp_path):
+    """rmsnorm is the default (the paper preset keeps the paper's concat); a run folder, sweep manifest or
+    policy file written before the field existed ran with concat, and is read as such."""
+    import dataclasses
+    import json
+
+    from rsprior_jax import rundir
+    from rsprior_jax.drivers import sweep
+
+    assert C.preset("default").fusion == C.preset("tiny").fusion == "rmsnorm"
+    assert C.preset("paper").fusion == "concat" and C.PREDATED_FIELDS == {"fusion": "concat"}
+    assert policy.PREDATED_FUSION == C.PREDATED_FIELDS["fusion"]
+    old = {k: v for k, v in dataclasses.asdict(C.preset("tiny")).items() if k != "fusion"}
+    (tmp_path / "config.json").write_text(json.dumps({"config": old, "hypers": {}, "seed": 3}))
+    config, _, seed = rundir.load_config(str(tmp_path))
+    assert config.fusion == "concat" and seed == 3
+    assert sweep.with_defaults({"config": old, "base_hypers": {}})["config"]["fusion"] == "concat"
+    stored = {"config": {**old, "fusion": "layernorm"}, "base_hypers": {}}
+    assert sweep.with_defaults(stored)["config"]["fusion"] == "layernorm"
 
 
 # --- the training program -------------------------------------------------------------------------

@@ -31,7 +31,8 @@ from cpu_rounding import cpu_description, equals_a_reference
 
 REFERENCE = os.path.join(os.path.dirname(__file__), "data", "tiny_run_reference.json")
 OTHER_CPUS = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "data", "tiny_run_reference_*.json")))
-CONFIG = dict(num_seeds=2, episodes=10, random_episodes=4, state_update_every=3, chunk_steps=20)
+# fusion="concat": the references were recorded with it (the default until 2026-12-21).
+CONFIG = dict(num_seeds=2, episodes=10, random_episodes=4, state_update_every=3, chunk_steps=20, fusion="concat")
 SEED = 5
 
 

@@ -8,6 +8,7 @@ the resume is compared on one device."""
 
 import csv
 import json
+import math
 import os
 import shutil
 import signal
@@ -178,6 +179,20 @@ def test_parse_points():
     assert hyp["dynamics_pair_frac"].tolist() == [0, 0, 0, 0, 0, 0, *[pytest.approx(0.1)] * 3]
     assert "points" in s.manifest(3) and "points" not in sweep.Sweep(s.config, s.base_hypers, {"eps": [0.1]},
                                                                       3).manifest(3)
+
+
+def test_results_columns_keep_a_hyperparameter_apart_from_the_diagnostic_of_its_name():
+    """dynamics_pair_frac is a hyperparameter (the fraction asked for) and a diagnostic (the fraction measured):
+    results.csv has one column for each, the diagnostic's named *_measured."""
+    from rsprior_jax.drivers import sweep_report
+
+    columns = ["dynamics_pair_frac", *sweep_report.RESULT_COLUMNS]
+    assert len(columns) == len(set(columns)) and "dynamics_pair_frac_measured" in columns
+    res = {"hypers": {"dynamics_pair_frac": 0.1}, "point": 1, "seed": 0, "episodes": 12, "chunk": 0,
+           "chunk_runs": 2, "diverged": False, "diagnostics": {"dynamics_pair_frac": 0.97, "state_norm_mean": 2.5}}
+    row = sweep_report.run_row(res, ["dynamics_pair_frac"])
+    assert row["dynamics_pair_frac"] == 0.1 and row["dynamics_pair_frac_measured"] == 0.97
+    assert row["state_norm_mean"] == 2.5 and math.isnan(row["causality_pair_frac_measured"])
 
 
 BASE = {k: float(v) for k, v in C.hypers().items()}

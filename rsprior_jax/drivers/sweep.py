@@ -135,8 +135,10 @@ class Sweep:
 
 def with_defaults(manifest: dict) -> dict:
     """A stored sweep.json with the config fields and hyperparameters it predates filled by today's defaults
-    (they did not exist when it was written, and every new option is off at its default)."""
+    (they did not exist when it was written, and every new option is off at its default; a field whose default
+    changed since takes the value it ran with, ``C.PREDATED_FIELDS``)."""
     fields = {f.name: f.default for f in dataclasses.fields(C.TrainConfig) if f.default is not dataclasses.MISSING}
+    fields.update(C.PREDATED_FIELDS)  # fields whose default changed since: the value the sweep ran with
     base = json.loads(json.dumps({"config": {k: v for k, v in fields.items() if k not in manifest["config"]},
                                   "base_hypers": {k: float(v) for k, v in C.DEFAULT_HYPERS.items()}}))
     return {**manifest, "config": {**base["config"], **manifest["config"]},

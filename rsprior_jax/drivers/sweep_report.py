@@ -10,6 +10,7 @@ import os
 import jax
 import numpy as np
 
+from rsprior_jax import config as C
 from rsprior_jax import stats
 from rsprior_jax.rundir import atomic_write, csv_text
 from rsprior_jax.train import DIAGNOSTICS
@@ -19,9 +20,13 @@ from rsprior_jax.train import DIAGNOSTICS
 # state_updates: the run's State-Net updates; then train.DIAGNOSTICS of its last one (NaN before the
 # first). For a representation without State-Net updates the probe_r2_* columns hold the final probe
 # scores (Trainer.probe_scores) instead.
+# A diagnostic named like a hyperparameter (the measured mask fractions dynamics_pair_frac and causality_pair_frac,
+# beside the hyperparameters that set them) gets the column NAME_measured, so that neither overwrites the other.
+DIAGNOSTIC_COLUMNS = {k: f"{k}_measured" if k in C.DEFAULT_HYPERS else k for k in DIAGNOSTICS}
 RESULT_COLUMNS = ("point", "point_name", "seed", "success_rate", "crash_ratio", "mean_return", "return_auc",
                   "episodes", "diverged", "chunk", "chunk_runs", "chunk_wall_s", "wall_s_per_run", "state_updates",
-                  *DIAGNOSTICS)
+                  *DIAGNOSTIC_COLUMNS.values())
+_DIAGNOSTIC_OF = {column: k for k, column in DIAGNOSTIC_COLUMNS.items()}
 WINDOW = 100  # final success / crash / return: over each run's last WINDOW training episodes
 CURVE_WINDOW = 50  # the run files' success_curve / crash_curve: means per CURVE_WINDOW episodes
 HEADING = "probe_r2_heading"
@@ -42,8 +47,8 @@ def run_row(res: dict, axes) -> dict:
             row[c] = res.get(c, "")
         elif c == "point_name":
             row[c] = res.get(c, str(res["point"]))
-        elif c in DIAGNOSTICS:
-            row[c] = _number((res.get("diagnostics") or {}).get(c))
+        elif c in _DIAGNOSTIC_OF:
+            row[c] = _number((res.get("diagnostics") or {}).get(_DIAGNOSTIC_OF[c]))
         else:
             row[c] = _number(res.get(c))
     for k, v in (res.get("probe_scores") or {}).items():  # a representation without State-Net updates
