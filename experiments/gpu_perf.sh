@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One GPU: the performance measurements of BENCHMARKS.md, each step a bench process of its own, one after
-# another so none shares the card with another. STEPS picks the steps (default "1 2 3 4": one call, at most
-# 9.5 minutes by the steps' time limits); each step's limit is an env variable (LIMIT_*).
+# another so none shares the card with another. STEPS picks the steps (default "1 4", the two not yet measured in
+# full: one call, at most 9 minutes by their time limits); each step's limit is an env variable (LIMIT_*; step 1's
+# 200 s and step 4's 120 s of 2026-12-21 were too short: 360 s and 180 s now).
 #   1. State-Net updates of RUNS runs (a list, default "24"; "3 48" for the earlier plan's sizes; default preset)
 #      with each conv_impl of CONV (a list, default "patches"; "lax patches" for both): map vs vmap vs
 #      coalesce, side by side in one process (bench --sections state_update), trainings of 160 episodes
@@ -25,10 +26,10 @@ step() {  # step TAG LIMIT_S COMMAND...: stdout to TAG.txt (and the log), stderr
   tail -n 1 "$OUT/$tag.err"
 }
 BENCH=(python -m rsprior_jax.bench)  # a command, not a function: `timeout` runs it
-for s in ${STEPS:-1 2 3 4}; do
+for s in ${STEPS:-1 4}; do
   case $s in
     1) for r in ${RUNS:-24}; do for c in ${CONV:-patches}; do
-         step "bench_state_update_${r}_$c" "${LIMIT_STATE:-200}" "${BENCH[@]}" --sections state_update \
+         step "bench_state_update_${r}_$c" "${LIMIT_STATE:-360}" "${BENCH[@]}" --sections state_update \
            --repeats "${REPEATS:-2}" --episodes 160 --set "num_seeds=$r" "conv_impl=$c" \
            --json "$OUT/bench_state_update_${r}_$c.json"
        done; done ;;
@@ -36,7 +37,7 @@ for s in ${STEPS:-1 2 3 4}; do
          --out "$OUT/bench_boxcast.json" ;;
     3) step bench_train "${LIMIT_TRAIN:-150}" "${BENCH[@]}" --sections train,runs,seq_train --runs 1 \
          --seq-train-steps 200 --json "$OUT/bench_train.json" ;;
-    4) step bench_profile "${LIMIT_PROFILE:-120}" "${BENCH[@]}" --sections profile \
+    4) step bench_profile "${LIMIT_PROFILE:-180}" "${BENCH[@]}" --sections profile \
          --profile-dir /tmp/bench_profile --json "$OUT/bench_profile.json" ;;
     5) step bench_env "${LIMIT_ENV:-200}" "${BENCH[@]}" --sections env --physics kinematic --step batch,vmap \
          --batch-sizes 4096,16384 --json "$OUT/bench_env.json" ;;

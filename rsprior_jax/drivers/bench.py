@@ -410,8 +410,12 @@ def main(argv=None) -> dict:
         if "profile" in args.sections:
             print(f"profile of {tcfg.num_seeds} runs' chunks into {args.profile_dir} ...", file=sys.stderr, flush=True)
             # the preset's own episode budget (not --episodes): the traced chunks must reach a State-Net update
+            def keep_profile(part):
+                report["profile"] = part
+                save()
+
             report["profile"] = bench_profile(tcfg.replace(episodes=C.PRESETS[args.preset].episodes),
-                                              args.profile_dir, args.seed, args.profile_top)
+                                              args.profile_dir, args.seed, args.profile_top, on_kind=keep_profile)
     print(_table(report))
     if args.json:
         save(partial=False)

@@ -72,8 +72,14 @@ def top_kernels(trace_dir: str, top: int = 15, ops: dict | None = None) -> dict:
     return {"source": source, "total_ms": ranked, "top": rows}
 
 
-def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chunks: int = WARMUP_RUNS) -> dict:
-    """A profiler trace of one training chunk without and one with a State-Net update (see the module doc)."""
+def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chunks: int = WARMUP_RUNS,
+                  on_kind=None) -> dict:
+    """A profiler trace of one training chunk without and one with a State-Net update (see the module doc).
+
+    Only those two chunks are traced: the chunks between run untraced, each from a copy of its input kept on the
+    device, and the first chunk that holds an update is run again from that copy under the trace (the same inputs,
+    so the same program; its kind is checked again). ``on_kind(part)``, if given, gets the result so far after each
+    kept chunk, so a process stopped at a time limit keeps what it traced."""
     if os.path.isdir(out_dir) and os.listdir(out_dir):
         if not glob.glob(os.path.join(out_dir, "*", "plugins", "profile")):
             raise ValueError(f"--profile-dir {out_dir} holds files other than traces of this benchmark; "
@@ -88,20 +94,39 @@ def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chu
     for _ in range(warmup_chunks):
         runs, metrics = compiled(runs)
         jax.block_until_ready(metrics)
+    head = {"num_runs": config.num_seeds, "chunk_steps": config.chunk_steps, "num_envs": config.num_envs,
+            "warmup_chunks": warmup_chunks}
+    updates = lambda r: int(np.asarray(r.state_updates).sum())
     kept, chunk = {}, warmup_chunks
-    while len(kept) < 2 and chunk < limit and not done(runs):
-        chunk += 1
-        before = int(np.asarray(runs.state_updates).sum())
-        where = os.path.join(out_dir, f"chunk_{chunk:04d}")
+
+    def traced(start, number):
+        """Run one chunk from `start` under the trace -> (runs after it, its kind)."""
+        where = os.path.join(out_dir, f"chunk_{number:04d}")
+        before = updates(start)
         with jax.profiler.trace(where, create_perfetto_trace=True):
             t0 = time.perf_counter()
-            runs, metrics = compiled(runs)
+            after, metrics = compiled(start)
             jax.block_until_ready(metrics)
             seconds = time.perf_counter() - t0
-        kind = "with_update" if int(np.asarray(runs.state_updates).sum()) > before else "without_update"
+        kind = "with_update" if updates(after) > before else "without_update"
         if kind in kept:
             shutil.rmtree(where)
+        else:
+            kept[kind] = {"chunk": number, "chunk_s": seconds, "trace_dir": where, **top_kernels(where, top, ops)}
+            if on_kind is not None:
+                on_kind({**head, **kept})
+        return after
+
+    while len(kept) < 2 and chunk < limit and not done(runs):
+        chunk += 1
+        if not kept:  # the first chunk after the warm-up is traced, whichever kind it is
+            runs = traced(runs, chunk)
             continue
-        kept[kind] = {"chunk": chunk, "chunk_s": seconds, "trace_dir": where, **top_kernels(where, top, ops)}
-    return {"num_runs": config.num_seeds, "chunk_steps": config.chunk_steps, "num_envs": config.num_envs,
-            "warmup_chunks": warmup_chunks, **kept}
+        saved = jax.tree.map(lambda x: x.copy(), runs)  # the chunk donates its input
+        before = updates(runs)
+        runs, metrics = compiled(runs)
+        jax.block_until_ready(metrics)
+        if ("with_update" if updates(runs) > before else "without_update") not in kept:
+            runs = traced(saved, chunk)  # the missing kind: this chunk again, from its input, traced
+        del saved
+    return {**head, **kept}
