@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from rsprior_jax import config as C
-from rsprior_jax.drivers import sweep
+from rsprior_jax.drivers import sweep, sweep_report
 from rsprior_jax.train import DIAGNOSTICS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -184,7 +184,6 @@ def test_parse_points():
 def test_results_columns_keep_a_hyperparameter_apart_from_the_diagnostic_of_its_name():
     """dynamics_pair_frac is a hyperparameter (the fraction asked for) and a diagnostic (the fraction measured):
     results.csv has one column for each, the diagnostic's named *_measured."""
-    from rsprior_jax.drivers import sweep_report
 
     columns = ["dynamics_pair_frac", *sweep_report.RESULT_COLUMNS]
     assert len(columns) == len(set(columns)) and "dynamics_pair_frac_measured" in columns
@@ -247,7 +246,7 @@ def test_point_sweep_names_points_and_keeps_diagnostics(tmp_path, monkeypatch, c
         assert res["point_name"] == row["point_name"] and res["state_updates"] >= 1
         assert set(res["diagnostics"]) == set(DIAGNOSTICS)
         assert all(v is not None and np.isfinite(v) for v in res["diagnostics"].values()), res["diagnostics"]
-        assert all(np.isfinite(float(row[k])) for k in DIAGNOSTICS)
+        assert all(np.isfinite(float(row[k])) for k in sweep_report.DIAGNOSTIC_COLUMNS.values())
         assert len(res["success_curve"]) == len(res["crash_curve"]) == 1  # 16 episodes, windows of 50
         assert res["crash_curve"][0] == pytest.approx(res["crash_ratio"])
         assert "probe_scores" not in res  # the priors have State-Net updates: their probe R^2 is a diagnostic
