@@ -309,26 +309,6 @@ def test_new_hyperparameters_are_checked():
         C.preset("tiny", fusion="sum")
 
 
-def test_fusion_default_and_files_that_predate_the_field(tmp_path):
-    """rmsnorm is the default (the paper preset keeps the paper's concat); a run folder, sweep manifest or
-    policy file written before the field existed ran with concat, and is read as such."""
-    import dataclasses
-    import json
-
-    from rsprior_jax import rundir
-    from rsprior_jax.drivers import sweep
-
-    assert C.preset("default").fusion == C.preset("tiny").fusion == "rmsnorm"
-    assert C.preset("paper").fusion == "concat" and C.PREDATED_FIELDS == {"fusion": "concat"}
-    assert policy.PREDATED_FUSION == C.PREDATED_FIELDS["fusion"]
-    old = {k: v for k, v in dataclasses.asdict(C.preset("tiny")).items() if k != "fusion"}
-    (tmp_path / "config.json").write_text(json.dumps({"config": old, "hypers": {}, "seed": 3}))
-    config, _, seed = rundir.load_config(str(tmp_path))
-    assert config.fusion == "concat" and seed == 3
-    assert sweep.with_defaults({"config": old, "base_hypers": {}})["config"]["fusion"] == "concat"
-    stored = {"config": {**old, "fusion": "layernorm"}, "base_hypers": {}}
-    assert sweep.with_defaults(stored)["config"]["fusion"] == "layernorm"
-
 
 # --- the training program -------------------------------------------------------------------------
 

@@ -1,8 +1,9 @@
 """What a run folder reports: the State-Net diagnostics in metrics.csv and TensorBoard, eval.json's
 aggregates over seeds, the learning-curve figure from arrays, and the resume of a folder whose
-config.json predates some hyperparameters."""
+config.json predates some hyperparameters or config fields."""
 
 import csv
+import dataclasses
 import glob
 import json
 import math
@@ -13,8 +14,8 @@ import numpy as np
 import pytest
 
 from rsprior_jax import config as C
-from rsprior_jax import rundir, stats
-from rsprior_jax.drivers import plots, runner
+from rsprior_jax import policy, rundir, stats
+from rsprior_jax.drivers import plots, runner, sweep
 from rsprior_jax.train import DIAGNOSTICS
 
 TINY = dict(episodes=10, random_episodes=4, state_update_every=3, chunk_steps=20)
@@ -51,6 +52,20 @@ def test_old_config_resumes_with_default_hypers(resumed_old_run):
     assert seed == 5 and set(hypers) == set(C.DEFAULT_HYPERS)
     assert all(hypers[k] == C.DEFAULT_HYPERS[k] for k in NEW_HYPERS)
 
+
+def test_fusion_default_and_files_that_predate_the_field(tmp_path):
+    """rmsnorm is the default (the paper preset keeps the paper's concat); a run folder, sweep manifest or
+    policy file written before the field existed ran with concat, and is read as such."""
+    assert C.preset("default").fusion == C.preset("tiny").fusion == "rmsnorm"
+    assert C.preset("paper").fusion == "concat" and C.PREDATED_FIELDS == {"fusion": "concat"}
+    assert policy.PREDATED_FUSION == C.PREDATED_FIELDS["fusion"]
+    old = {k: v for k, v in dataclasses.asdict(C.preset("tiny")).items() if k != "fusion"}
+    (tmp_path / "config.json").write_text(json.dumps({"config": old, "hypers": {}, "seed": 3}))
+    config, _, seed = rundir.load_config(str(tmp_path))
+    assert config.fusion == "concat" and seed == 3
+    assert sweep.with_defaults({"config": old, "base_hypers": {}})["config"]["fusion"] == "concat"
+    stored = {"config": {**old, "fusion": "layernorm"}, "base_hypers": {}}
+    assert sweep.with_defaults(stored)["config"]["fusion"] == "layernorm"
 
 def test_metrics_csv_has_the_diagnostics(resumed_old_run):
     out, _ = resumed_old_run
