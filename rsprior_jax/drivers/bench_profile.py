@@ -97,10 +97,11 @@ def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chu
     head = {"num_runs": config.num_seeds, "chunk_steps": config.chunk_steps, "num_envs": config.num_envs,
             "warmup_chunks": warmup_chunks}
     updates = lambda r: int(np.asarray(r.state_updates).sum())
+    kind_of = lambda before, after: "with_update" if updates(after) > before else "without_update"
     kept, chunk = {}, warmup_chunks
 
     def traced(start, number):
-        """Run one chunk from `start` under the trace -> (runs after it, its kind)."""
+        """Run one chunk from `start` under the trace, keep its trace if its kind is new -> the runs after it."""
         where = os.path.join(out_dir, f"chunk_{number:04d}")
         before = updates(start)
         with jax.profiler.trace(where, create_perfetto_trace=True):
@@ -108,7 +109,7 @@ def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chu
             after, metrics = compiled(start)
             jax.block_until_ready(metrics)
             seconds = time.perf_counter() - t0
-        kind = "with_update" if updates(after) > before else "without_update"
+        kind = kind_of(before, after)
         if kind in kept:
             shutil.rmtree(where)
         else:
@@ -126,7 +127,7 @@ def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chu
         before = updates(runs)
         runs, metrics = compiled(runs)
         jax.block_until_ready(metrics)
-        if ("with_update" if updates(runs) > before else "without_update") not in kept:
+        if kind_of(before, runs) not in kept:
             runs = traced(saved, chunk)  # the missing kind: this chunk again, from its input, traced
         del saved
     return {**head, **kept}
