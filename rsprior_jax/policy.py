@@ -88,8 +88,8 @@ class Policy:
             self.lidar_min_range = float(config["lidar_min_range"])
             self.lidar_max_range = float(config["lidar_max_range"])
             self.action_table = tuple(tuple(a) for a in config["action_table"])
-            # Fields of the State-Net added later are read from the stored train config, at their defaults
-            # in files written before them.
+            # Fields of the State-Net added later are read from the stored train config; a file written before
+            # one existed ran with the value it had then (0 for lidar_hidden, PREDATED_FUSION for fusion).
             train_config = config.get("train_config") or {}
             fusion = train_config.get("fusion", PREDATED_FUSION)
             self.state_net = StateNet(int(config["state_dim"]), config["modality"], int(config["hidden"]),

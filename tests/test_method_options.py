@@ -309,7 +309,6 @@ def test_new_hyperparameters_are_checked():
         C.preset("tiny", fusion="sum")
 
 
-
 # --- the training program -------------------------------------------------------------------------
 
 

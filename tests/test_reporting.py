@@ -67,6 +67,7 @@ def test_fusion_default_and_files_that_predate_the_field(tmp_path):
     stored = {"config": {**old, "fusion": "layernorm"}, "base_hypers": {}}
     assert sweep.with_defaults(stored)["config"]["fusion"] == "layernorm"
 
+
 def test_metrics_csv_has_the_diagnostics(resumed_old_run):
     out, _ = resumed_old_run
     rows = _metrics(out)
