@@ -15,17 +15,23 @@ import numpy as np
 import pytest
 
 from rsprior_jax import stats
+from rsprior_jax.drivers import claims as K
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS_MD = ROOT / "RESULTS.md"
 SUMMARY = ROOT / "reports" / "summary.json"
-DOCS_REPS = 1000
-"""Bootstrap resamples behind RESULTS.md's intervals (seed stats.DEFAULT_SEED)."""
+DOCS_REPS = stats.DEFAULT_REPS
+"""Bootstrap resamples behind RESULTS.md's intervals (seed stats.DEFAULT_SEED), as in REPORT.md."""
 NUMBER = re.compile(r"[-+]?\d[\d,]*\.?\d*(?:e[-+]?\d+)?")
 
 
 def load_summary():
     return json.loads(SUMMARY.read_text())
+
+
+def cells(line):
+    """The cells of a Markdown table row (an escaped pipe, \\|, stays in its cell)."""
+    return [c.strip() for c in re.split(r"(?<!\\)\|", line.strip().strip("|"))]
 
 
 def tables(text):
@@ -34,10 +40,10 @@ def tables(text):
     i = 0
     while i < len(lines):
         if lines[i].startswith("|") and i + 1 < len(lines) and re.match(r"^\|\s*:?-{3}", lines[i + 1]):
-            header = [c.strip() for c in lines[i].strip().strip("|").split("|")]
+            header = cells(lines[i])
             rows, i = [], i + 2
             while i < len(lines) and lines[i].startswith("|"):
-                rows.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
+                rows.append(cells(lines[i]))
                 i += 1
             out.append((header, rows))
         else:
@@ -71,20 +77,9 @@ def assert_printed(cell, expected, what):
 # ---- where a per-seed quantity lives in summary.json ----------------------------------
 
 def per_seed(summary, experiment, field):
-    """Per-seed values of `field` for `experiment` (resolving summary.json's alias).
-
-    field: a key of results[experiment] (last_success, last_crash, return_auc, eval_success,
-    ...), `n_components` / `gtc_mean` / `knn_mse` (analysis per seed), `robustness.X`, or
-    `correlations.PCk.Y` (seed 0 only: one value)."""
-    name = summary.get("alias", {}).get(experiment, experiment)
-    if field.startswith("robustness."):
-        return list(summary["analyses"][name]["robustness"][field.split(".", 1)[1]])
-    if field.startswith("correlations."):
-        _, pc, gt = field.split(".")
-        return [summary["analyses"][name]["correlations"][pc][gt]]
-    if field in ("n_components", "gtc_mean", "knn_mse"):
-        return list(summary["analyses"][name]["per_seed"][field]["per_seed"])
-    return list(summary["results"][name][field])
+    """Per-seed values of `field` for `experiment`: ``drivers.claims.per_seed`` (summary.json's
+    alias resolved; results fields, ``own_rollouts.X`` / ``probe_set.X``, ``robustness.X``)."""
+    return K.per_seed(summary, experiment, field)
 
 
 # ---- the reproduction table -------------------------------------------------------------
@@ -103,7 +98,8 @@ COLUMNS = {
     "per-seed crash": lambda s, e: per_seed(s, e, "last_crash"),
     "greedy success": lambda s, e: [s["results"][e]["eval_success_mean"]],
     "greedy crash": lambda s, e: [s["results"][e]["eval_crash_mean"]],
-    "PCs per seed": lambda s, e: per_seed(s, e, "n_components"),
+    "PCs per seed": lambda s, e: per_seed(s, e, "own_rollouts.n_components"),
+    "PCs per seed (probe set)": lambda s, e: per_seed(s, e, "probe_set.n_components"),
     "GTC (seed 0)": lambda s, e: [s["analyses"][e]["gtc_mean"]],
     "KNN-MSE (seed 0)": lambda s, e: [s["analyses"][e]["knn_mse"]],
     "train wall s": lambda s, e: [s["results"][e]["wall_s"]],
@@ -143,24 +139,21 @@ def test_reproduction_table_cells_equal_summary_json():
 # ---- the claims table -------------------------------------------------------------------
 
 QUANTITY = re.compile(r"`([\w.]+)\[(\w+)\](?: - ([\w.]+)\[(\w+)\])?`")
-RULE = re.compile(r"(mean|iqm|median|std)(?:\(a\) - \1\(b\))? ([<>]) (-?[\d.]+)")
+RULE = re.compile(r"(\\\|)?(mean|iqm|median|std)(?:\(a\) - \2\(b\))?(?:\\\|)? ([<>]) (-?[\d.]+)")
 
 
 def claim_from_cells(summary, quantity_cell, rule_cell):
-    """Recompute a claims-table row from its quantity and rule cells."""
+    """Recompute a claims-table row from its quantity and rule cells (`\\|...\\| < m`: an equality claim)."""
     q, r = QUANTITY.search(quantity_cell), RULE.search(rule_cell)
     assert q and r, f"unparsed claim cells {quantity_cell!r} / {rule_cell!r}"
     field_a, exp_a, field_b, exp_b = q.groups()
-    statistic, side, threshold = r.group(1), "above" if r.group(2) == ">" else "below", float(r.group(3))
-    a = np.asarray(per_seed(summary, exp_a, field_a), dtype=float)
-    b = None
-    if field_b is not None:
-        b = np.asarray(per_seed(summary, exp_b, field_b), dtype=float)
-        if exp_a == exp_b:  # the same runs under two conditions: paired per-seed differences
-            a, b = a - b, None
-    lower_better = "crash" in field_a
-    return stats.claim_row("", "", a, b, threshold=threshold, claimed_side=side, statistic=statistic,
-                           higher_is_better=not lower_better, reps=DOCS_REPS, seed=stats.DEFAULT_SEED)
+    within, statistic, sign, threshold = r.group(1), r.group(2), r.group(3), float(r.group(4))
+    assert not within or sign == "<", rule_cell
+    spec = dict(claim="", study="", a=(field_a, exp_a), b=None if field_b is None else (field_b, exp_b),
+                statistic=statistic, threshold=threshold,
+                side="within" if within else "above" if sign == ">" else "below")
+    b = None if field_b is None else per_seed(summary, exp_b, field_b)
+    return K.judge(spec, per_seed(summary, exp_a, field_a), b, reps=DOCS_REPS, seed=stats.DEFAULT_SEED)
 
 
 def claims_tables():
