@@ -17,7 +17,7 @@ import numpy as np
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers.loop import budget_reached
-from rsprior_jax.drivers.measure import WARMUP_RUNS
+from rsprior_jax.drivers.measure import WARMUP_RUNS, note
 from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.train import init_args, make_train
 
@@ -87,13 +87,16 @@ def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chu
         shutil.rmtree(out_dir)
     trainer = make_train(config)
     runs = trainer.init(*init_args(config, C.hypers(), seed))
+    t0 = time.perf_counter()
     compiled = trainer.chunk.lower(runs).compile()
+    note(f"profile: training chunk compiled in {time.perf_counter() - t0:.1f} s")
     ops = hlo_ops(compiled.as_text())
     limit = chunk_limit(config, trainer.env.config.max_steps)
     done = budget_reached(config.episodes)
     for _ in range(warmup_chunks):
         runs, metrics = compiled(runs)
         jax.block_until_ready(metrics)
+    note(f"profile: {warmup_chunks} warm-up chunks done")
     head = {"num_runs": config.num_seeds, "chunk_steps": config.chunk_steps, "num_envs": config.num_envs,
             "warmup_chunks": warmup_chunks}
     updates = lambda r: int(np.asarray(r.state_updates).sum())
@@ -104,16 +107,21 @@ def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chu
         """Run one chunk from `start` under the trace, keep its trace if its kind is new -> the runs after it."""
         where = os.path.join(out_dir, f"chunk_{number:04d}")
         before = updates(start)
+        t_trace = time.perf_counter()
         with jax.profiler.trace(where, create_perfetto_trace=True):
             t0 = time.perf_counter()
             after, metrics = compiled(start)
             jax.block_until_ready(metrics)
             seconds = time.perf_counter() - t0
         kind = kind_of(before, after)
+        note(f"profile: chunk {number} ({kind}) traced: {seconds:.2f} s to run, "
+             f"{time.perf_counter() - t_trace:.1f} s with the trace written")
         if kind in kept:
             shutil.rmtree(where)
         else:
+            t0 = time.perf_counter()
             kept[kind] = {"chunk": number, "chunk_s": seconds, "trace_dir": where, **top_kernels(where, top, ops)}
+            note(f"profile: chunk {number} ({kind}) kernels ranked in {time.perf_counter() - t0:.1f} s")
             if on_kind is not None:
                 on_kind({**head, **kept})
         return after

@@ -11,7 +11,7 @@ import numpy as np
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
-from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, timed_call
+from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, note, timed_call
 from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.train import init_args, make_train
 
@@ -34,21 +34,24 @@ def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | 
     trained = run_chunks(trainer.chunk, runs, signals=False, done=first_update,
                          limit=chunk_limit(config, trainer.env.config.max_steps))
     runs, chunks = trained.runs, trained.chunk
+    note(f"state_update: every run past its first update after {chunks} chunks")
     args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
     first = jax.tree_util.tree_map(lambda x: x[0], args)
     one = trainer.state_update
     res = {"num_runs": R, "state_update_steps": config.state_update_steps, "state_batch_size": config.state_batch_size,
            "replay_transitions": config.num_envs * config.buffer_capacity,
            "refresh_batch_size": config.refresh_batch_size,
-           "chunks_before": chunks, "first_update_reached": bool(int(np.asarray(runs.state_updates).min()) >= 1),
-           "one_run": timed_call(one, *first, repeats=repeats),
-           "in_turn": timed_call(lambda *a: jax.lax.map(lambda t: one(*t), a), *args, repeats=repeats),
-           "at_once": timed_call(jax.vmap(one), *args, repeats=repeats)}
+           "chunks_before": chunks, "first_update_reached": bool(int(np.asarray(runs.state_updates).min()) >= 1)}
+    parts = [("one_run", one, first), ("in_turn", lambda *a: jax.lax.map(lambda t: one(*t), a), args),
+             ("at_once", jax.vmap(one), args)]
     if config.cache_features:
-        res["refresh"] = timed_call(trainer.refresh_features, first[0], first[2], repeats=repeats)
+        parts.append(("refresh", trainer.refresh_features, (first[0], first[2])))
+    for name, fn, fn_args in parts:
+        res[name] = timed_call(fn, *fn_args, repeats=repeats)
+        note(f"state_update: {name} compiled in {res[name]['compile_s']:.1f} s, median {res[name]['median_s']:.3f} s")
     res["at_once_over_in_turn"] = res["at_once"]["median_s"] / res["in_turn"]["median_s"]
     res["device"] = device_info()
-    del trained, runs, args, first  # the replays of R runs: free them before the trainings below
+    del trained, runs, args, first, parts, fn_args  # the replays of R runs: free them before the trainings below
     report_part = on_part or (lambda _res: None)
     report_part(dict(res, modes={}))
     res["modes"] = bench_state_update_modes(config, seed=seed, repeats=min(repeats, 3), episodes=episodes,
@@ -73,11 +76,13 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
         t0 = time.perf_counter()
         compiled = trainer.chunk.lower(init()).compile()
         compile_s = time.perf_counter() - t0
+        note(f"state_update: {mode} training chunk compiled in {compile_s:.1f} s")
         runs = init()
         for _ in range(warmup_chunks):
             runs = jax.block_until_ready(compiled(runs)[0])
+        note(f"state_update: {mode}: {warmup_chunks} warm-up chunks done")
         trainings = []
-        for _ in range(repeats):
+        for repeat in range(repeats):
             runs = jax.block_until_ready(init())
             chunks, last = [], [np.asarray(runs.state_updates)]  # (seconds, State-Net updates in the chunk)
 
@@ -102,6 +107,7 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
                 "episodes": np.asarray(runs.episodes).tolist(),
                 "state_updates": np.asarray(runs.state_updates).tolist(),
                 "run_env_steps": np.asarray(runs.env_steps).tolist()})
+            note(f"state_update: {mode}: training {repeat + 1}/{repeats}, {len(chunks)} chunks in {total:.1f} s")
         rates = [t["amortised_env_steps_per_s"] for t in trainings]
         out[mode] = {"state_update_mode": mode, "num_runs": cfg.num_seeds, "num_envs": cfg.num_envs,
                      "episodes": episodes, "chunk_steps": cfg.chunk_steps, "conv_impl": cfg.conv_impl,

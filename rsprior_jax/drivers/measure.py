@@ -1,5 +1,6 @@
 """What every benchmark section shares: warm-up count, rates, the device and package versions, timing
-of one compiled function, the compiled program's memory, and the parser of a comma-separated size list."""
+of one compiled function, the compiled program's memory, the parser of a comma-separated size list, and
+the progress notes on stderr."""
 
 from __future__ import annotations
 
@@ -8,11 +9,19 @@ import importlib.metadata
 import os
 import platform
 import statistics
+import sys
 import time
 
 import jax
 
 WARMUP_RUNS = 2
+_START = time.perf_counter()
+
+
+def note(message: str) -> None:
+    """One progress line on stderr, stamped with the seconds since the benchmark started, so that a bench
+    stopped at a time limit shows which phase took the time."""
+    print(f"[{time.perf_counter() - _START:7.1f} s] {message}", file=sys.stderr, flush=True)
 
 
 def positive_ints(flag: str, example: str):
