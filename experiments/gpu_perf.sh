@@ -6,7 +6,9 @@
 #   1. State-Net updates of RUNS runs (a list, default "24"; "3 48" for the earlier plan's sizes; default preset)
 #      with each conv_impl of CONV (a list, default "patches"; "lax patches" for both): map vs vmap vs
 #      coalesce, side by side in one process (bench --sections state_update), trainings of 160 episodes
-#      (2 updates), REPEATS timed repeats (default 2);
+#      (2 updates), REPEATS timed repeats (default 2), the modes in the order of MODES (default
+#      "map,coalesce,vmap": on 2026-12-21 the H100 and the H200 both stopped after map, so the mode this
+#      issue proposes comes next);
 #   2. env stepping, raycast="boxes" vs "mjx", side by side (experiments/cpu_boxcast_bench.py);
 #   3. the training benchmark: default preset, one run alone, the sequential training baseline;
 #   4. the profile of one chunk without and one with a State-Net update (the traces stay on the device, too
@@ -30,7 +32,8 @@ for s in ${STEPS:-1 4}; do
   case $s in
     1) for r in ${RUNS:-24}; do for c in ${CONV:-patches}; do
          step "bench_state_update_${r}_$c" "${LIMIT_STATE:-360}" "${BENCH[@]}" --sections state_update \
-           --repeats "${REPEATS:-2}" --episodes 160 --set "num_seeds=$r" "conv_impl=$c" \
+           --repeats "${REPEATS:-2}" --episodes 160 --modes "${MODES:-map,coalesce,vmap}" \
+           --set "num_seeds=$r" "conv_impl=$c" \
            --json "$OUT/bench_state_update_${r}_$c.json"
        done; done ;;
     2) step bench_boxcast "${LIMIT_BOX:-90}" python "$HERE/cpu_boxcast_bench.py" --sizes 4096,16384 \

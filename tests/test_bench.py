@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -14,7 +15,8 @@ def test_bench_quick_json(tmp_path):
            "--batch-sizes", "4", "--scan-length", "2", "--repeats", "1", "--seq-steps", "3",
            "--n-beams", "16", "--camera-width", "8", "--camera-height", "6", "--json", str(path),
            "--sections", "env,train,runs,seq_train,state_update,profile", "--episodes", "4", "--runs", "2",
-           "--seq-train-steps", "5", "--profile-dir", str(tmp_path / "prof"), "--profile-top", "5"]
+           "--seq-train-steps", "5", "--profile-dir", str(tmp_path / "prof"), "--profile-top", "5",
+           "--modes", "coalesce,map"]
     env = {**os.environ, "JAX_PLATFORMS": "cpu",
            "RSPRIOR_JAX_CACHE": os.path.join(os.environ.get("TMPDIR", "/tmp"), "rsprior_jax_test_xla")}
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
@@ -56,6 +58,13 @@ def test_bench_quick_json(tmp_path):
     for part in ("one_run", "in_turn", "at_once", "refresh"):
         assert su[part]["compile_s"] > 0 and 0 < su[part]["min_s"] <= su[part]["median_s"] <= su[part]["max_s"], part
     assert su["at_once_over_in_turn"] > 0 and "State-Net update" in proc.stdout
+    assert list(su["modes"]) == ["coalesce", "map"]  # --modes: these, in this order
+    assert su["modes"]["map"]["speedup_vs_map"] == 1.0 and su["modes"]["coalesce"]["speedup_vs_map"] > 0
+    for phase in (r"state_update: at_once compiled in", r"state_update: coalesce training chunk compiled in",
+                  r"state_update: map: training 1/", r"profile: training chunk compiled in",
+                  r"profile: chunk \d+ \(with_update\) traced", r"profile: chunk \d+ \(\w+\) kernels ranked in"):
+        # the progress notes on stderr, each stamped with the seconds since the start
+        assert re.search(r"^\[\s*\d+\.\d s\] " + phase, proc.stderr, re.MULTILINE), phase
     pr = report["profile"]
     for kind in ("without_update", "with_update"):  # tiny: the first State-Net update comes within 4 episodes
         k = pr[kind]
@@ -157,3 +166,8 @@ def test_bad_size_lists_are_refused_with_one_sentence(capsys):
         err = capsys.readouterr().err.strip().splitlines()[-1]
         assert err.endswith(f"{flag} {text!r}: give positive integers separated by commas, e.g. "
                             f"{'256,1024' if flag == '--batch-sizes' else '1,10'}."), err
+    assert bench.parse_args(["--modes", "vmap,map"]).modes == ("vmap", "map")
+    for text in ("bogus", "map,map", ","):
+        with pytest.raises(SystemExit) as e:
+            bench.parse_args(["--modes", text])
+        assert e.value.code == 2 and "--modes takes distinct names of map, vmap, coalesce" in capsys.readouterr().err

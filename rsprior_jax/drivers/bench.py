@@ -32,13 +32,14 @@ State-Net update (so the replay holds what it holds then), and then one update e
 timed apart, each compiled ahead of time, warmed up and repeated: one run's E gradient steps,
 the refresh of its cached states, and the R runs' E steps one after another (``lax.map``,
 what ``state_update_mode="map"`` does when all are due) and all at once (``vmap``, what "vmap" and
-"coalesce" do). Then the same short training (``--episodes``, default the first two State-Net updates
-of the preset's schedule) runs under each of ``state_update_mode`` "map", "vmap" and "coalesce" in the
-same process, from the same initial state: each chunk compiled ahead of time (timed), two warm-up
-chunks, then the training timed up to ``min(--repeats, 3)`` times (median); reported per mode are the
-amortised env-steps/s (env steps the runs took, a waiting run's steps not counted, over the chunks'
-wall time), the lockstep steps, the update events (chunks with a State-Net update, their median time
-and that of the chunks without) and each run's episode count and State-Net updates.
+"coalesce" do). Then the same short training (``--episodes``, default the first two State-Net updates of
+the preset's schedule) runs under each of ``state_update_mode`` "map", "vmap" and "coalesce"
+(``--modes`` picks them and their order) in the same process, from the same initial state: each chunk
+compiled ahead of time (timed), two warm-up chunks, then the training timed up to ``min(--repeats, 3)``
+times (median); reported per mode are the amortised env-steps/s (env steps the runs took, a waiting
+run's steps not counted, over the chunks' wall time), the lockstep steps, the update events (chunks with
+a State-Net update, their median time and that of the chunks without) and each run's episode count and
+State-Net updates.
 
 Profile (``--sections profile``, not in the default sections): after two warm-up chunks the preset's
 training chunks (up to the preset's own episode budget, whatever ``--episodes``) are traced one by one
@@ -210,6 +211,9 @@ def parse_args(argv=None):
     p.add_argument("--sections", default=",".join(DEFAULT_SECTIONS),
                    help=f"comma-separated measurements (default {','.join(DEFAULT_SECTIONS)}; "
                         f"also: {','.join(sorted(set(SECTIONS) - set(DEFAULT_SECTIONS)))})")
+    p.add_argument("--modes", default=",".join(C.STATE_UPDATE_MODES),
+                   help="state_update section: the state_update_mode trainings to run, in this order "
+                        f"(default {','.join(C.STATE_UPDATE_MODES)})")
     p.add_argument("--profile-dir", default="bench_profile",
                    help="folder of the profile section's traces (default bench_profile; replaced if it holds traces)")
     p.add_argument("--profile-top", type=int, default=15, help="kernels listed per traced chunk (default 15)")
@@ -236,6 +240,9 @@ def parse_args(argv=None):
     args.step = tuple(x.strip() for x in args.step.split(",") if x.strip())
     if not args.step or set(args.step) - {"batch", "vmap"}:
         p.error("--step takes batch, vmap or batch,vmap")
+    args.modes = tuple(x.strip() for x in args.modes.split(",") if x.strip())
+    if not args.modes or set(args.modes) - set(C.STATE_UPDATE_MODES) or len(set(args.modes)) < len(args.modes):
+        p.error(f"--modes takes distinct names of {', '.join(C.STATE_UPDATE_MODES)}; got {','.join(args.modes)!r}")
     unknown = sorted(set(args.sections) - set(SECTIONS))
     if unknown:
         p.error(f"unknown section(s) {', '.join(unknown)}; use some of {', '.join(SECTIONS)}")
@@ -303,8 +310,9 @@ def _table(report) -> str:
             t = m["trainings"][0]
             fmt = lambda v: f"{v:.3f}" if v is not None else "-"
             lines.append(f"{mode:<10}{m['num_runs']:>6}{m['compile_s']:>11.1f}"
-                         f"{m['amortised_env_steps_per_s']['median']:>14,.0f}{m['speedup_vs_map']:>7.2f}"
-                         f"{t['chunks']:>8}{t['chunks_with_update']:>11}{fmt(t['chunk_with_update_median_s']):>12}"
+                         f"{m['amortised_env_steps_per_s']['median']:>14,.0f}"
+                         + (f"{m['speedup_vs_map']:>7.2f}" if "speedup_vs_map" in m else f"{'-':>7}")
+                         + f"{t['chunks']:>8}{t['chunks_with_update']:>11}{fmt(t['chunk_with_update_median_s']):>12}"
                          f"{fmt(t['chunk_without_update_median_s']):>13}")
     pr = report.get("profile")
     if pr:
@@ -406,7 +414,8 @@ def main(argv=None) -> dict:
                 report["state_update"] = part
                 save()
 
-            report["state_update"] = bench_state_update(tcfg, args.seed, args.repeats, args.episodes, keep_part)
+            report["state_update"] = bench_state_update(tcfg, args.seed, args.repeats, args.episodes, keep_part,
+                                                        modes=args.modes)
         if "profile" in args.sections:
             print(f"profile of {tcfg.num_seeds} runs' chunks into {args.profile_dir} ...", file=sys.stderr, flush=True)
             # the preset's own episode budget (not --episodes): the traced chunks must reach a State-Net update

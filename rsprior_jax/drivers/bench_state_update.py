@@ -23,9 +23,10 @@ def check_state_update(config):
 
 
 def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | None = None,
-                       on_part=None) -> dict:
-    """One State-Net update event of the preset, its parts timed apart (see the module doc).
-    ``on_part(res)``, if given, gets the result so far after the parts and after each mode's training."""
+                       on_part=None, modes=C.STATE_UPDATE_MODES) -> dict:
+    """One State-Net update event of the preset, its parts timed apart (see the module doc), then the trainings
+    of `modes` in that order. ``on_part(res)``, if given, gets the result so far after the parts and after each
+    mode's training. ``speedup_vs_map`` is given where "map" is among the modes."""
     check_state_update(config)
     trainer = make_train(config)
     R = config.num_seeds
@@ -55,10 +56,11 @@ def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | 
     report_part = on_part or (lambda _res: None)
     report_part(dict(res, modes={}))
     res["modes"] = bench_state_update_modes(config, seed=seed, repeats=min(repeats, 3), episodes=episodes,
-                                            on_mode=lambda done: report_part(dict(res, modes=done)))
-    base = res["modes"]["map"]["amortised_env_steps_per_s"]["median"]
-    for m in res["modes"].values():
-        m["speedup_vs_map"] = m["amortised_env_steps_per_s"]["median"] / base
+                                            modes=modes, on_mode=lambda done: report_part(dict(res, modes=done)))
+    if "map" in res["modes"]:
+        base = res["modes"]["map"]["amortised_env_steps_per_s"]["median"]
+        for m in res["modes"].values():
+            m["speedup_vs_map"] = m["amortised_env_steps_per_s"]["median"] / base
     return res
 
 
