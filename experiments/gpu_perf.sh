@@ -7,8 +7,8 @@
 #      with each conv_impl of CONV (a list, default "patches"; "lax patches" for both): map vs vmap vs
 #      coalesce, side by side in one process (bench --sections state_update), trainings of 160 episodes
 #      (2 updates), REPEATS timed repeats (default 2), the modes in the order of MODES (default
-#      "map,coalesce,vmap": on 2026-12-21 the H100 and the H200 both stopped after map, so the mode this
-#      issue proposes comes next);
+#      "map,coalesce,vmap": on 2026-12-21 the H100 and the H200 both stopped after map, so coalesce, the
+#      mode built to make many runs' updates coincide, comes next);
 #   2. env stepping, raycast="boxes" vs "mjx", side by side (experiments/cpu_boxcast_bench.py);
 #   3. the training benchmark: default preset, one run alone, the sequential training baseline;
 #   4. the profile of one chunk without and one with a State-Net update (the traces stay on the device, too
