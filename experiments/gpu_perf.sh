@@ -15,7 +15,11 @@
 #      big to return; their kernel rankings are in the JSON);
 #   5. env-only stepping, step_batch vs vmap(step), 4,096 and 16,384 envs;
 #   6. the training step without cached states and with per-run State-Net updates (the "before" row; a
-#      shorter budget, as only its steady rate is compared).
+#      shorter budget, as only its steady rate is compared);
+#   7. the compile of the default training chunk (10 runs), cold (each process its own empty compile cache),
+#      under each XLA_FLAGS variant of AUTOTUNE (default: XLA's own autotuning, then none,
+#      --xla_gpu_autotune_level=0), 60 episodes each (so its steady rate shows what the variant costs at run
+#      time; the first State-Net update comes later, at episode 100).
 # Every bench writes its JSON after each measurement, so a step stopped at its limit keeps what it measured.
 # Results archived as $OUT/perf.tgz.
 set -u
@@ -46,6 +50,13 @@ for s in ${STEPS:-1 4}; do
          --batch-sizes 4096,16384 --json "$OUT/bench_env.json" ;;
     6) step bench_train_before "${LIMIT_BEFORE:-120}" "${BENCH[@]}" --sections train --episodes 300 \
          --set cache_features=false state_update_mode=map --json "$OUT/bench_train_before.json" ;;
-    *) echo "unknown step $s (steps: 1-6)" >&2; exit 2 ;;
+    7) i=0; while IFS= read -r flags; do
+         i=$((i + 1)); cache=$(mktemp -d)
+         echo "compile variant $i: XLA_FLAGS=${XLA_FLAGS:-} $flags" | tee "$OUT/bench_compile_$i.flags"
+         XLA_FLAGS="${XLA_FLAGS:-} $flags" RSPRIOR_JAX_CACHE=$cache step "bench_compile_$i" "${LIMIT_COMPILE:-120}" \
+           "${BENCH[@]}" --sections train --episodes 60 --json "$OUT/bench_compile_$i.json"
+         rm -rf "$cache"
+       done <<< "${AUTOTUNE:-$(printf '%s\n' '' '--xla_gpu_autotune_level=0')}" ;;
+    *) echo "unknown step $s (steps: 1-7)" >&2; exit 2 ;;
   esac
 done
