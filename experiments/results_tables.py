@@ -25,27 +25,20 @@ HEADER = ("experiment", "what", "success (last 100) mean [95% CI]", "success IQM
           "PCs per seed", "PCs per seed (probe set)", "train wall s")
 
 
-def _mean_ci(values) -> str:
-    s = stats.summarize_seeds(values)
-    return f"{s['mean']:.2f} [{s['mean_ci'][0]:.2f}, {s['mean_ci'][1]:.2f}]"
-
-
-def _list(values, fmt="{:.2f}") -> str:
-    return ", ".join(fmt.format(v) for v in values)
-
-
 def experiment_table(summary: dict) -> str:
     lines = ["| " + " | ".join(HEADER) + " |",
              "| --- | --- | --- | ---: | --- | --- | --- | ---: | ---: | --- | --- | ---: |"]
     for name in sorted(summary["results"], key=list(X.EXPERIMENTS).index):
         r = summary["results"][name]
-        success, crash = K.per_seed(summary, name, "last_success"), K.per_seed(summary, name, "last_crash")
-        pcs = K.per_seed(summary, name, "own_rollouts.n_components")
-        pcs_probe = K.per_seed(summary, name, "probe_set.n_components")
-        cells = [f"`{name}`", X.EXPERIMENTS[name]["about"].replace("|", "\\|"), _mean_ci(success),
-                 f"{stats.summarize_seeds(success)['iqm']:.2f}", _list(success), _mean_ci(crash), _list(crash),
-                 f"{r['eval_success_mean']:.2f}", f"{r['eval_crash_mean']:.2f}",
-                 _list(pcs, "{:.0f}"), _list(pcs_probe, "{:.0f}"), f"{r['wall_s']:.0f}"]
+        success = stats.summarize_seeds(K.per_seed(summary, name, "last_success"))
+        crash = stats.summarize_seeds(K.per_seed(summary, name, "last_crash"))
+        pcs = [K.per_seed(summary, name, f"{source}.n_components") for source in K.SOURCES]
+        cells = [f"`{name}`", X.EXPERIMENTS[name]["about"].replace("|", "\\|"),
+                 stats.fmt_interval(success["mean"], success["mean_ci"]), stats.fmt_interval(success["iqm"]),
+                 stats.fmt_per_seed(success["per_seed"]), stats.fmt_interval(crash["mean"], crash["mean_ci"]),
+                 stats.fmt_per_seed(crash["per_seed"]), stats.fmt_interval(r["eval_success_mean"]),
+                 stats.fmt_interval(r["eval_crash_mean"]), *(stats.fmt_per_seed(v, 0) for v in pcs),
+                 f"{r['wall_s']:.0f}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -203,3 +203,16 @@ def test_method_study_tables_in_results_md_are_the_generated_ones():
         assert path.is_file(), path
         for row in path.read_text().strip().splitlines():
             assert row in text, f"{name}: {row[:80]}"
+
+
+def test_reproduction_tables_in_results_md_are_the_printed_ones():
+    """RESULTS.md's reproduction and claims tables are, row for row, experiments/results_tables.py's."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("results_tables", ROOT / "experiments" / "results_tables.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    summary, text = load_summary(), RESULTS_MD.read_text()
+    for table in (module.experiment_table(summary), module.claims_table(summary)):
+        for row in (r for r in table.splitlines() if r.startswith("| ")):
+            assert row in text, row[:80]
