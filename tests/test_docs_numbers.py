@@ -73,14 +73,6 @@ def assert_printed(cell, expected, what):
         assert abs(got - want) <= tol, f"{what}: printed {tok}, source {want:.6g}"
 
 
-# ---- where a per-seed quantity lives in summary.json ----------------------------------
-
-def per_seed(summary, experiment, field):
-    """Per-seed values of `field` for `experiment`: ``drivers.claims.per_seed`` (summary.json's
-    alias resolved; results fields, ``own_rollouts.X`` / ``probe_set.X``, ``robustness.X``)."""
-    return K.per_seed(summary, experiment, field)
-
-
 # ---- the reproduction table -------------------------------------------------------------
 
 def _mean_ci_cell(values, digits=2):
@@ -90,17 +82,15 @@ def _mean_ci_cell(values, digits=2):
 
 COLUMNS = {
     # header: (expected numbers of the cell) from (summary, experiment)
-    "success (last 100) mean [95% CI]": lambda s, e: _mean_ci_cell(per_seed(s, e, "last_success")),
-    "crash (last 100) mean [95% CI]": lambda s, e: _mean_ci_cell(per_seed(s, e, "last_crash")),
-    "success IQM": lambda s, e: [stats.summarize_seeds(per_seed(s, e, "last_success"), reps=DOCS_REPS)["iqm"]],
-    "per-seed success": lambda s, e: per_seed(s, e, "last_success"),
-    "per-seed crash": lambda s, e: per_seed(s, e, "last_crash"),
+    "success (last 100) mean [95% CI]": lambda s, e: _mean_ci_cell(K.per_seed(s, e, "last_success")),
+    "crash (last 100) mean [95% CI]": lambda s, e: _mean_ci_cell(K.per_seed(s, e, "last_crash")),
+    "success IQM": lambda s, e: [stats.summarize_seeds(K.per_seed(s, e, "last_success"), reps=DOCS_REPS)["iqm"]],
+    "per-seed success": lambda s, e: K.per_seed(s, e, "last_success"),
+    "per-seed crash": lambda s, e: K.per_seed(s, e, "last_crash"),
     "greedy success": lambda s, e: [s["results"][e]["eval_success_mean"]],
     "greedy crash": lambda s, e: [s["results"][e]["eval_crash_mean"]],
-    "PCs per seed": lambda s, e: per_seed(s, e, "own_rollouts.n_components"),
-    "PCs per seed (probe set)": lambda s, e: per_seed(s, e, "probe_set.n_components"),
-    "GTC (seed 0)": lambda s, e: [s["analyses"][e]["gtc_mean"]],
-    "KNN-MSE (seed 0)": lambda s, e: [s["analyses"][e]["knn_mse"]],
+    "PCs per seed": lambda s, e: K.per_seed(s, e, "own_rollouts.n_components"),
+    "PCs per seed (probe set)": lambda s, e: K.per_seed(s, e, "probe_set.n_components"),
     "train wall s": lambda s, e: [s["results"][e]["wall_s"]],
 }
 
@@ -151,8 +141,8 @@ def claim_from_cells(summary, quantity_cell, rule_cell):
     spec = dict(claim="", study="", a=(field_a, exp_a), b=None if field_b is None else (field_b, exp_b),
                 statistic=statistic, threshold=threshold,
                 side="within" if within else "above" if sign == ">" else "below")
-    b = None if field_b is None else per_seed(summary, exp_b, field_b)
-    return K.judge(spec, per_seed(summary, exp_a, field_a), b, reps=DOCS_REPS, seed=stats.DEFAULT_SEED)
+    b = None if field_b is None else K.per_seed(summary, exp_b, field_b)
+    return K.judge(spec, K.per_seed(summary, exp_a, field_a), b, reps=DOCS_REPS, seed=stats.DEFAULT_SEED)
 
 
 def claims_tables():
