@@ -4,7 +4,7 @@
 # full: one call, at most 9 minutes by their time limits); each step's limit is an env variable (LIMIT_*; step 1's
 # 200 s and step 4's 120 s of 2026-12-21 were too short: 360 s and 180 s now).
 #   1. State-Net updates of RUNS runs (a list, default "24"; "3 48" for the earlier plan's sizes; default preset)
-#      with each conv_impl of CONV (a list, default "patches"; "lax patches" for both): map vs vmap vs
+#      with each conv_impl of CONV (a list, default "patches"; "slices patches lax" for all three): map vs vmap vs
 #      coalesce, side by side in one process (bench --sections state_update), trainings of 160 episodes
 #      (2 updates), REPEATS timed repeats (default 2), the modes in the order of MODES (default
 #      "map,coalesce,vmap": on 2026-12-21 the H100 and the H200 both stopped after map, so coalesce, the
@@ -52,9 +52,11 @@ for s in ${STEPS:-1 4}; do
          --set cache_features=false state_update_mode=map --json "$OUT/bench_train_before.json" ;;
     7) i=0; while IFS= read -r flags; do
          i=$((i + 1)); cache=$(mktemp -d)
-         echo "compile variant $i: XLA_FLAGS=${XLA_FLAGS:-} $flags" | tee "$OUT/bench_compile_$i.flags"
-         XLA_FLAGS="${XLA_FLAGS:-} $flags" RSPRIOR_JAX_CACHE=$cache step "bench_compile_$i" "${LIMIT_COMPILE:-120}" \
-           "${BENCH[@]}" --sections train --episodes 60 --json "$OUT/bench_compile_$i.json"
+         xla=$(echo ${XLA_FLAGS:-} $flags)  # trimmed: XLA reads a value that is not "--..." as a file name
+         echo "compile variant $i: XLA_FLAGS=$xla" | tee "$OUT/bench_compile_$i.flags"
+         (if [ -n "$xla" ]; then export XLA_FLAGS=$xla; else unset XLA_FLAGS; fi
+          RSPRIOR_JAX_CACHE=$cache step "bench_compile_$i" "${LIMIT_COMPILE:-120}" \
+            "${BENCH[@]}" --sections train --episodes 60 --json "$OUT/bench_compile_$i.json")
          rm -rf "$cache"
        done <<< "${AUTOTUNE:-$(printf '%s\n' '' '--xla_gpu_autotune_level=0')}" ;;
     *) echo "unknown step $s (steps: 1-7)" >&2; exit 2 ;;

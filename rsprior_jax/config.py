@@ -82,8 +82,10 @@ class TrainConfig:
     passes; more is faster and needs more memory).
     """
     conv_impl: str = "lax"
-    """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv) or 'patches' (patches @ kernel: the same
-    parameters and result; a batched matmul under vmap over runs). Acting and the cached-state refresh use nn.Conv.
+    """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv), 'patches' (patches @ kernel, the patches
+    taken by a patch convolution) or 'slices' (the same patches taken by strided slices, exact copies with a cheap
+    backward pass): the same parameters and result; the last two are a batched matmul under vmap over runs. Acting
+    and the cached-state refresh use nn.Conv.
     """
     state_update_mode: str = "map"
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due

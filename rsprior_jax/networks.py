@@ -10,6 +10,8 @@ A leaf module: it imports no simulator, so a trained policy runs without MuJoCo
 
 from __future__ import annotations
 
+import functools
+import itertools
 from typing import Sequence
 
 import flax.linen as nn
@@ -17,7 +19,7 @@ import jax
 import jax.numpy as jnp
 
 MODALITIES = ("camera+lidar", "camera", "lidar")
-CONV_IMPLS = ("lax", "patches")
+CONV_IMPLS = ("lax", "patches", "slices")
 FUSIONS = ("concat", "layernorm", "rmsnorm")
 # The fuse kernel's init scale with ``out_init="small"``: an exactly zero kernel makes every state equal,
 # where every prior's gradient vanishes (a stationary point), so "zero-init" is this small instead.
@@ -26,15 +28,35 @@ SMALL_OUT_INIT_SCALE = 1e-2
 LIDAR_MAX_RANGE = 3.5  # m
 
 
+def strided_patches(x, window, strides, padding):
+    """The image patches of ``lax.conv_general_dilated_patches`` (NHWC-like layout, "SAME" / "VALID"
+    padding, no dilation), channel-major ([..., C * prod(window)]), built from one strided slice per window
+    offset: exact copies with no arithmetic, and a backward pass that is pads and adds (the patch
+    convolution's is a convolution with a 0/1 kernel, of more multiply-adds than the layer's own)."""
+    spatial = x.shape[1:-1]
+    pads = jax.lax.padtype_to_pads(spatial, window, strides, padding)
+    x = jnp.pad(x, [(0, 0), *pads, (0, 0)])
+    out = [(n + lo + hi - k) // s + 1 for n, (lo, hi), k, s in zip(spatial, pads, window, strides)]
+    pieces = []
+    for offset in itertools.product(*(range(k) for k in window)):  # row-major offsets, as the patch conv's
+        start = (0, *offset, 0)
+        limit = (x.shape[0], *[o + (m - 1) * s + 1 for o, m, s in zip(offset, out, strides)], x.shape[-1])
+        pieces.append(jax.lax.slice(x, start, limit, (1, *strides, 1)))
+    patches = jnp.stack(pieces, -1)  # [B, *out, C, prod(window)]
+    return patches.reshape(*patches.shape[:-2], -1)
+
+
 class PatchConv(nn.Module):
     """``nn.Conv``'s parameters (kernel [*window, in, out], bias [out]) and result, computed as
     image patches @ kernel. Under ``vmap`` over per-run weights this is a batched matmul, where
-    ``nn.Conv`` becomes a grouped convolution."""
+    ``nn.Conv`` becomes a grouped convolution. ``extract``: how the patches are taken, "conv"
+    (``lax.conv_general_dilated_patches``) or "slices" (``strided_patches``); the same patches."""
 
     features: int
     kernel_size: Sequence[int]
     strides: Sequence[int]
     padding: str = "SAME"
+    extract: str = "conv"
 
     @nn.compact
     def __call__(self, x):
@@ -45,19 +67,24 @@ class PatchConv(nn.Module):
         if padding == "CIRCULAR":  # as nn.Conv: wrap-pad ((k - 1) // 2, k // 2), then VALID
             x = jnp.pad(x, [(0, 0), *[((k - 1) // 2, k // 2) for k in window], (0, 0)], mode="wrap")
             padding = "VALID"
-        spatial = "DHW"[-len(window) :]
-        dims = (f"N{spatial}C", f"OI{spatial}", f"N{spatial}C")
-        # HIGHEST: the patches are exact copies of the inputs (a TF32 extraction would round them).
-        patches = jax.lax.conv_general_dilated_patches(
-            x, window, tuple(self.strides), padding, dimension_numbers=dims, precision=jax.lax.Precision.HIGHEST
-        )
+        if self.extract == "slices":
+            patches = strided_patches(x, window, tuple(self.strides), padding)
+        else:
+            spatial = "DHW"[-len(window) :]
+            dims = (f"N{spatial}C", f"OI{spatial}", f"N{spatial}C")
+            # HIGHEST: the patches are exact copies of the inputs (a TF32 extraction would round them).
+            patches = jax.lax.conv_general_dilated_patches(
+                x, window, tuple(self.strides), padding, dimension_numbers=dims, precision=jax.lax.Precision.HIGHEST
+            )
         return patches @ jnp.moveaxis(kernel, -2, 0).reshape(-1, self.features) + bias  # patches: channel-major
 
 
 def _conv(impl):
     if impl not in CONV_IMPLS:
         raise ValueError(f"conv_impl {impl!r} is unknown; use one of {CONV_IMPLS}.")
-    return nn.Conv if impl == "lax" else PatchConv
+    if impl == "lax":
+        return nn.Conv
+    return functools.partial(PatchConv, extract="slices" if impl == "slices" else "conv")
 
 
 class CameraBranch(nn.Module):
@@ -113,7 +140,8 @@ class StateNet(nn.Module):
     hidden: int = 64
     lidar_max_range: float = LIDAR_MAX_RANGE
     conv_impl: str = "lax"
-    """'lax' (nn.Conv) or 'patches' (PatchConv): the same parameters and result."""
+    """'lax' (nn.Conv), 'patches' or 'slices' (PatchConv, its patches by a patch convolution or by strided
+    slices): the same parameters and result."""
     fusion: str = "concat"
     """How the branches' predictions enter the fuse layer: 'concat' as they are, or each normalised
     first ('layernorm', 'rmsnorm'; see ``_normalise``). The same parameters either way."""

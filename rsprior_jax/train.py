@@ -39,7 +39,7 @@ budget is expected to before that deadline (its remaining episodes to the K-th a
 episode rate so far, ``schedule.steps_to_due``). Finished runs, runs past ``max_state_updates`` and runs
 far behind so never hold the others. On release all waiting runs update in one vmapped program
 (as "vmap" computes it, with the gradient steps' convolutions as ``conv_impl`` says: "patches"
-makes them a batched matmul) and step again from the next lockstep step. Runs that start
+and "slices" make them a batched matmul) and step again from the next lockstep step. Runs that start
 together with similar episode lengths reach their K-th episodes within a few steps of each
 other, so most updates become one event. Each run's episode log is that of "vmap" bit for bit;
 "vmap" and "map" differ only by the float reassociation of the vmapped update

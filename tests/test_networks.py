@@ -1,4 +1,4 @@
-"""The State-Net's two convolution implementations: the same parameters, outputs and gradients.
+"""The State-Net's convolution implementations: the same parameters, outputs and gradients.
 
 The comparisons run at full float32 matmul precision: on a GPU the default may be TF32, whose
 rounding differs between a convolution and a matmul of the same numbers (about 1e-3)."""
@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rsprior_jax.networks import StateNet
+from rsprior_jax.networks import StateNet, strided_patches
 
 
 def _inputs(B=3, H=12, W=16, beams=40):
@@ -24,10 +24,11 @@ def _full_precision():
         yield
 
 
+@pytest.mark.parametrize("impl", ["patches", "slices"])
 @pytest.mark.parametrize("modality", ["camera+lidar", "camera", "lidar"])
-def test_patch_convolutions_equal_nn_conv(modality):
+def test_patch_convolutions_equal_nn_conv(modality, impl):
     camera, lidar = _inputs()
-    lax_net, patch_net = (StateNet(5, modality, 16, conv_impl=impl) for impl in ("lax", "patches"))
+    lax_net, patch_net = (StateNet(5, modality, 16, conv_impl=i) for i in ("lax", impl))
     params = lax_net.init(jax.random.PRNGKey(1), camera, lidar)
     # Same parameter tree (names, shapes, initial values) ...
     same_init = patch_net.init(jax.random.PRNGKey(1), camera, lidar)
@@ -42,12 +43,42 @@ def test_patch_convolutions_equal_nn_conv(modality):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
 
 
-def test_patch_convolutions_under_vmap_over_runs():
+@pytest.mark.parametrize("impl", ["patches", "slices"])
+def test_patch_convolutions_under_vmap_over_runs(impl):
     camera, lidar = _inputs()
-    lax_net, patch_net = (StateNet(4, "camera+lidar", 16, conv_impl=impl) for impl in ("lax", "patches"))
+    lax_net, patch_net = (StateNet(4, "camera+lidar", 16, conv_impl=i) for i in ("lax", impl))
     params = jax.vmap(lambda k: lax_net.init(k, camera, lidar))(jax.random.split(jax.random.PRNGKey(2), 2))
     run = lambda net: jax.vmap(lambda p: net.apply(p, camera, lidar))(params)
     np.testing.assert_allclose(run(patch_net), run(lax_net), atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "shape, window, strides, padding",
+    [
+        ((2, 24, 32, 3), (5, 5), (2, 2), "SAME"),  # the camera's conv1
+        ((2, 12, 16, 16), (3, 3), (2, 2), "SAME"),  # conv2
+        ((2, 13, 11, 2), (5, 3), (2, 3), "SAME"),  # odd sizes: uneven SAME padding
+        ((2, 9, 10, 3), (3, 4), (1, 2), "VALID"),
+        ((2, 366, 1), (7,), (2,), "VALID"),  # the LiDAR conv after its wrap-pad
+    ],
+)
+def test_strided_patches_are_the_patch_convolutions(shape, window, strides, padding):
+    """The same patches, value for value: both are exact copies of the inputs (or padding zeros)."""
+    x = jax.random.normal(jax.random.PRNGKey(3), shape)
+    spatial = "DHW"[-len(window) :]
+    dims = (f"N{spatial}C", f"OI{spatial}", f"N{spatial}C")
+    want = jax.lax.conv_general_dilated_patches(
+        x, window, strides, padding, dimension_numbers=dims, precision=jax.lax.Precision.HIGHEST
+    )
+    np.testing.assert_array_equal(strided_patches(x, window, strides, padding), want)
+
+
+def test_slices_give_the_patch_convolutions_states_bit_for_bit():
+    """"slices" only changes how the patches are taken, so the forward pass is the same program's numbers."""
+    camera, lidar = _inputs()
+    patch_net, slice_net = (StateNet(5, "camera+lidar", 16, conv_impl=i) for i in ("patches", "slices"))
+    params = patch_net.init(jax.random.PRNGKey(4), camera, lidar)
+    np.testing.assert_array_equal(slice_net.apply(params, camera, lidar), patch_net.apply(params, camera, lidar))
 
 
 def test_unknown_conv_impl_is_refused():
