@@ -8,7 +8,8 @@
 #      coalesce, side by side in one process (bench --sections state_update), trainings of 160 episodes
 #      (2 updates), REPEATS timed repeats (default 2), the modes in the order of MODES (default
 #      "map,coalesce,vmap": on 2026-12-21 the H100 and the H200 both stopped after map, so coalesce, the
-#      mode built to make many runs' updates coincide, comes next);
+#      mode built to make many runs' updates coincide, comes next); SET: more --set items (a list, e.g.
+#      "coalesce_group=8");
 #   2. env stepping, raycast="boxes" vs "mjx", side by side (experiments/cpu_boxcast_bench.py);
 #   3. the training benchmark: default preset, one run alone, the sequential training baseline;
 #   4. the profile of one chunk without and one with a State-Net update (the traces stay on the device, too
@@ -34,11 +35,12 @@ step() {  # step TAG LIMIT_S COMMAND...: stdout to TAG.txt (and the log), stderr
 BENCH=(python -m rsprior_jax.bench)  # a command, not a function: `timeout` runs it
 for s in ${STEPS:-1 4}; do
   case $s in
-    1) for r in ${RUNS:-24}; do for c in ${CONV:-patches}; do
-         step "bench_state_update_${r}_$c" "${LIMIT_STATE:-360}" "${BENCH[@]}" --sections state_update \
+    1) extra=${SET:+_${SET//[^A-Za-z0-9]/_}}  # the SET items in the file names
+       for r in ${RUNS:-24}; do for c in ${CONV:-patches}; do
+         step "bench_state_update_${r}_$c$extra" "${LIMIT_STATE:-360}" "${BENCH[@]}" --sections state_update \
            --repeats "${REPEATS:-2}" --episodes 160 --modes "${MODES:-map,coalesce,vmap}" \
-           --set "num_seeds=$r" "conv_impl=$c" \
-           --json "$OUT/bench_state_update_${r}_$c.json"
+           --set "num_seeds=$r" "conv_impl=$c" ${SET:-} \
+           --json "$OUT/bench_state_update_${r}_$c$extra.json"
        done; done ;;
     2) step bench_boxcast "${LIMIT_BOX:-90}" python "$HERE/cpu_boxcast_bench.py" --sizes 4096,16384 \
          --out "$OUT/bench_boxcast.json" ;;

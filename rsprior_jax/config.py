@@ -93,13 +93,17 @@ class TrainConfig:
     due too or it has waited ``coalesce_wait_steps``, then all waiting runs update in one vmapped program (the
     release rule is in ``rsprior_jax.train``). 'coalesce' changes when a run's update happens, not what it computes:
     a run's results are those of 'vmap' bit for bit ('vmap' and 'map' differ by the float reassociation of a vmapped
-    update). 'map' is faster than 'vmap' on both the CPU and the H100 (BENCHMARKS.md).
+    update, and so does ``coalesce_group`` > 0). 'map' is faster than 'vmap' on both the CPU and the H100, and than
+    'coalesce' on an H200 (BENCHMARKS.md).
     """
     coalesce_wait_steps: int = 50
     """'coalesce' mode: the most lockstep steps a due run waits for the others before the waiting runs update (0: no
     waiting, every due run updates at once, vmapped). A waiting run's steps are not env steps: its budget takes up
     to this many lockstep steps more per State-Net update (``schedule.chunk_limit``).
     """
+    coalesce_group: int = 0
+    """'coalesce' mode: 0, a release computes every run's update in one vmapped program (kept by the waiting runs);
+    G > 0, only the waiting runs', gathered G at a time into a G-wide vmapped program (ceil(waiting / G) of them)."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
     fusion: str = "rmsnorm"
@@ -156,12 +160,10 @@ class TrainConfig:
             bad("conv_impl", f"use one of {CONV_IMPLS}")
         if self.state_update_mode not in STATE_UPDATE_MODES:
             bad("state_update_mode", f"use one of {STATE_UPDATE_MODES}")
-        if (
-            not isinstance(self.coalesce_wait_steps, int)
-            or isinstance(self.coalesce_wait_steps, bool)
-            or self.coalesce_wait_steps < 0
-        ):
-            bad("coalesce_wait_steps", "it must be a non-negative integer")
+        for name in ("coalesce_wait_steps", "coalesce_group"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                bad(name, "it must be a non-negative integer")
         if self.representation not in REPRESENTATIONS:
             bad("representation", f"use one of {REPRESENTATIONS}")
         if self.prior_kind not in KINDS:

@@ -45,7 +45,7 @@ def make_state_updates(
             runs.next_state_update, runs.state_updates, cap, config.episodes
         )
 
-    def state_update_of(runs, due, vmapped: bool):
+    def state_update_of(runs, due, vmapped: bool, group: int = 0):
         """The State-Net update of the `due` runs [R] bool: per due run in turn (``lax.map`` of a ``lax.cond``),
         or with its E gradient steps computed for every run at once by one vmapped program (kept by the due
         ones) and the rest (diagnostics, alignment, cached-state refresh: large batches through the State-Net,
@@ -87,7 +87,9 @@ def make_state_updates(
                 lambda: (s_params, cached_states(replay), diagnostics),
             )
 
-        if vmapped:  # the gradient steps: one wide program instead of R narrow ones
+        if vmapped and group:  # the due runs' gradient steps only, `group` runs per vmapped program
+            new_params, s_opt, terms, fractions, keys = grouped_steps(steps, runs, due, group)
+        elif vmapped:  # the gradient steps: one wide program instead of R narrow ones
             new_params, s_opt, terms, fractions, keys = jax.vmap(steps)(
                 runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers
             )
@@ -95,6 +97,7 @@ def make_state_updates(
                 lambda a, b: jnp.where(due.reshape(-1, *[1] * (a.ndim - 1)), a, b), new, old
             )
             s_opt, terms, keys = keep(s_opt, runs.s_opt), keep(terms, runs.prior_terms), keep(keys, runs.key)
+        if vmapped:
             s_params, feats, diag = jax.lax.map(
                 finish_per_run,
                 (
@@ -153,6 +156,33 @@ def make_state_updates(
         eta = steps_to_due(runs.episodes, runs.next_state_update, runs.env_steps)
         release, wait = coalesce_release(due, held, runs.update_wait, later, eta, config.coalesce_wait_steps)
         runs = runs.replace(update_wait=wait)
-        return jax.lax.cond(release, lambda r: state_update_of(r, due, True), lambda r: r, runs)
+        return jax.lax.cond(
+            release, lambda r: state_update_of(r, due, True, config.coalesce_group), lambda r: r, runs
+        )
 
     return StateUpdates(maybe_state_update=maybe_state_update, coalesced_state_update=coalesced_state_update)
+
+
+def grouped_steps(steps, runs, due, group: int):
+    """The E gradient steps of the `due` runs [R] bool only -> ``steps``' results for every run [R] (a run not
+    due keeps its State-Net params, optimiser, loss terms and key; its fractions are zero, and unused).
+
+    The due runs, in run order, are gathered `group` at a time (their variables and replays) into one
+    `group`-wide ``vmap`` of ``steps``, ceil(due / group) programs in a ``while`` loop, and their results
+    scattered back; the last group is padded with an index past the runs, whose results are dropped."""
+    n_runs = due.shape[0]
+    n_groups = -(-n_runs // group)
+    order = jnp.argsort(~due, stable=True)  # the due runs first, in run order
+    idx_all = jnp.concatenate([jnp.where(due[order], order, n_runs), jnp.full(n_groups * group - n_runs, n_runs)])
+    inputs = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
+    out_shape = jax.eval_shape(jax.vmap(steps), *inputs)
+    zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), out_shape[3])
+    init = (runs.s_params, runs.s_opt, runs.prior_terms, zeros, runs.key)
+
+    def one_group(g, acc):
+        idx = jax.lax.dynamic_slice(idx_all, (g * group,), (group,))
+        take = lambda a: a[jnp.minimum(idx, n_runs - 1)]  # a pad slot computes the last run's copy, then is dropped
+        out = jax.vmap(steps)(*jax.tree_util.tree_map(take, inputs))
+        return jax.tree_util.tree_map(lambda a, v: a.at[idx].set(v, mode="drop"), acc, out)
+
+    return jax.lax.fori_loop(0, -(-jnp.sum(due) // group), one_group, init)

@@ -37,9 +37,9 @@ def _per_run_equal(a, b):
 _START = {}
 
 
-def _steps(mode, until=None):
+def _steps(mode, until=None, **overrides):
     """One lockstep step per chunk to the budget (or `until(runs)`) -> (trainer, [(before, after)] per step)."""
-    cfg = C.preset("tiny", **RUN, state_update_mode=mode)
+    cfg = C.preset("tiny", **{**RUN, **overrides}, state_update_mode=mode)
     tr = make_train(cfg)
     copy = jax.jit(lambda r: jax.tree_util.tree_map(jnp.copy, r))
     if not _START:  # every mode starts from the same state: its init is compiled once
@@ -102,28 +102,48 @@ def test_episode_logs_equal_vmap_bit_for_bit(coalesced):
     assert (np.asarray(got.env_steps) <= np.asarray(want.env_steps)).all()
 
 
+def _at_first_update(steps):
+    """{run: (episode log, prior terms, env steps) just after its first State-Net update}."""
+    out = {}
+    for _, after in steps:
+        for r in np.nonzero(np.asarray(after.state_updates) == 1)[0]:
+            out.setdefault(int(r), jax.tree_util.tree_map(lambda x: np.asarray(x[r]),
+                                                          (after.episode_log, after.prior_terms, after.env_steps)))
+    return out
+
+
+def _through_first_update(got, want):
+    """Bit for bit up to the first update; its loss terms within float reassociation."""
+    assert sorted(got) == sorted(want) == list(range(RUN["num_seeds"]))
+    for r in got:
+        (log, terms, env_steps), (log_m, terms_m, env_steps_m) = got[r], want[r]
+        assert env_steps == env_steps_m  # the same own step of the run
+        for f in LOG_FIELDS:
+            np.testing.assert_array_equal(log[f], log_m[f], err_msg=f)
+        for k in PRIOR_TERMS:  # float32, vmapped at another width or unbatched
+            np.testing.assert_allclose(terms[k], terms_m[k], rtol=5e-3, atol=1e-5, err_msg=k)
+
+
+def test_grouped_release_equals_the_wide_one_through_the_first_update(coalesced):
+    """coalesce_group=2 (3 runs: a full group and a padded one) updates the same runs on the same lockstep steps
+    as the 3-wide release; the programs' widths differ, so the update agrees within float reassociation."""
+    _, steps = coalesced
+    first = lambda r: int(np.asarray(r.state_updates).min()) >= 1
+    _, grouped = _steps("coalesce", until=first, coalesce_group=2)
+    n = len(grouped)
+    assert n <= len(steps)
+    for (b, a), (bg, ag) in zip(steps[:n], grouped):  # the same release steps and waits
+        np.testing.assert_array_equal(np.asarray(ag.state_updates), np.asarray(a.state_updates))
+        np.testing.assert_array_equal(np.asarray(ag.update_wait), np.asarray(a.update_wait))
+    _through_first_update(_at_first_update(grouped), _at_first_update(steps[:n]))
+
+
 def test_equal_to_map_through_the_first_update(coalesced):
     """Bit for bit up to the first State-Net update; the update itself within float reassociation."""
     _, steps = coalesced
     _, ref = _steps("map", until=lambda r: int(np.asarray(r.state_updates).min()) >= 1)
-
-    def at_first_update(steps):
-        out = {}
-        for _, after in steps:
-            for r in np.nonzero(np.asarray(after.state_updates) == 1)[0]:
-                out.setdefault(int(r), jax.tree_util.tree_map(lambda x: np.asarray(x[r]),
-                                                              (after.episode_log, after.prior_terms, after.env_steps)))
-        return out
-
-    got, want = at_first_update(steps), at_first_update(ref)
-    assert sorted(got) == sorted(want) == list(range(RUN["num_seeds"]))
-    for r in got:
-        (log, terms, env_steps), (log_m, terms_m, env_steps_m) = got[r], want[r]
-        assert env_steps == env_steps_m  # the same own step of the run (lockstep time differs)
-        for f in LOG_FIELDS:
-            np.testing.assert_array_equal(log[f], log_m[f], err_msg=f)
-        for k in PRIOR_TERMS:  # float32, vmapped vs unbatched
-            np.testing.assert_allclose(terms[k], terms_m[k], rtol=5e-3, atol=1e-5, err_msg=k)
+    got, want = _at_first_update(steps), _at_first_update(ref)
+    _through_first_update(got, want)  # the same own step of each run (lockstep time differs)
 
 
 def test_release_rule():
@@ -170,3 +190,37 @@ def test_finished_and_far_runs_do_not_block(coalesced):
     runs, _ = tr.chunk(start(7, 70))  # run 2: 1 episode to go at 1 per 10 steps (<= W): run 1 waits
     assert np.asarray(runs.state_updates).tolist() == [0, 0, 0]
     assert np.asarray(runs.update_wait).tolist() == [-1, 0, -1]
+
+
+@pytest.mark.parametrize("group", [1, 2, 3, 5])
+@pytest.mark.parametrize("due", [[1, 0, 1, 1, 0], [0, 0, 0, 0, 0], [1, 1, 1, 1, 1], [0, 0, 0, 0, 1]])
+def test_grouped_steps_compute_the_due_runs_only(group, due):
+    """grouped_steps on a stand-in update (per-run arithmetic): a due run gets the vmapped result, exactly; a run
+    not due keeps its params, optimiser, terms and key, its fractions zero; the pad slots write nothing."""
+    from types import SimpleNamespace
+
+    from rsprior_jax.state_updates import grouped_steps
+
+    R = len(due)
+    due = jnp.asarray(due, bool)
+
+    def steps(p, opt, replay, key, hypers):  # (params, opt, terms, fractions, key) as StateLearning's steps give
+        new = {"w": p["w"] * hypers["lr"] + replay["x"].sum()}
+        return new, opt + 1.0, {"total": replay["x"].mean()}, {"frac": replay["x"][0]}, key + 7
+
+    runs = SimpleNamespace(
+        s_params={"w": jnp.arange(R * 2.0).reshape(R, 2)},
+        s_opt=jnp.arange(R, dtype=jnp.float32) * 10,
+        replay={"x": jnp.arange(R * 4.0).reshape(R, 4) + 1},
+        key=jnp.arange(R, dtype=jnp.uint32),
+        hypers={"lr": jnp.linspace(0.5, 1.5, R)},
+        prior_terms={"total": -jnp.ones(R)},
+    )
+    got = jax.jit(lambda d: grouped_steps(steps, runs, d, group))(due)
+    wide = jax.vmap(steps)(runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
+    kept = (runs.s_params, runs.s_opt, runs.prior_terms, {"frac": jnp.zeros(R)}, runs.key)
+    mask = np.asarray(due)
+    leaves = jax.tree_util.tree_leaves
+    for g, w, k in zip(leaves(got), leaves(wide), leaves(kept)):
+        np.testing.assert_array_equal(np.asarray(g)[mask], np.asarray(w)[mask])
+        np.testing.assert_array_equal(np.asarray(g)[~mask], np.asarray(k)[~mask])

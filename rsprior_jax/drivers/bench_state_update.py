@@ -114,6 +114,7 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
         out[mode] = {"state_update_mode": mode, "num_runs": cfg.num_seeds, "num_envs": cfg.num_envs,
                      "episodes": episodes, "chunk_steps": cfg.chunk_steps, "conv_impl": cfg.conv_impl,
                      "coalesce_wait_steps": cfg.coalesce_wait_steps if mode == "coalesce" else None,
+                     "coalesce_group": cfg.coalesce_group if mode == "coalesce" else None,
                      "compile_s": compile_s, "warmup_chunks": warmup_chunks,
                      "amortised_env_steps_per_s": {"median": statistics.median(rates), "min": min(rates),
                                                    "max": max(rates)},
