@@ -9,7 +9,7 @@
 #      (2 updates), REPEATS timed repeats (default 2), the modes in the order of MODES (default
 #      "map,coalesce,vmap": on 2026-12-21 the H100 and the H200 both stopped after map, so coalesce, the
 #      mode built to make many runs' updates coincide, comes next); SET: more --set items (a list, e.g.
-#      "coalesce_group=8");
+#      "coalesce_group=8"); NO_PARTS=1: the trainings only (not one update event's parts, ~130 s less);
 #   2. env stepping, raycast="boxes" vs "mjx", side by side (experiments/cpu_boxcast_bench.py);
 #   3. the training benchmark: default preset, one run alone, the sequential training baseline;
 #   4. the profile of one chunk without and one with a State-Net update (the traces stay on the device, too
@@ -39,7 +39,7 @@ for s in ${STEPS:-1 4}; do
        for r in ${RUNS:-24}; do for c in ${CONV:-patches}; do
          step "bench_state_update_${r}_$c$extra" "${LIMIT_STATE:-360}" "${BENCH[@]}" --sections state_update \
            --repeats "${REPEATS:-2}" --episodes 160 --modes "${MODES:-map,coalesce,vmap}" \
-           --set "num_seeds=$r" "conv_impl=$c" ${SET:-} \
+           ${NO_PARTS:+--no-update-parts} --set "num_seeds=$r" "conv_impl=$c" ${SET:-} \
            --json "$OUT/bench_state_update_${r}_$c$extra.json"
        done; done ;;
     2) step bench_boxcast "${LIMIT_BOX:-90}" python "$HERE/cpu_boxcast_bench.py" --sizes 4096,16384 \

@@ -171,3 +171,31 @@ def test_bad_size_lists_are_refused_with_one_sentence(capsys):
         with pytest.raises(SystemExit) as e:
             bench.parse_args(["--modes", text])
         assert e.value.code == 2 and "--modes takes distinct names of map, vmap, coalesce" in capsys.readouterr().err
+
+
+def test_state_update_without_the_event_parts(monkeypatch):
+    """--no-update-parts: no training to the first update and no parts, only the modes' trainings, and the table
+    prints the modes alone."""
+    import pytest
+
+    from rsprior_jax import config as C
+    from rsprior_jax.drivers import bench, bench_state_update as bsu
+
+    assert bench.parse_args([]).update_parts and not bench.parse_args(["--no-update-parts"]).update_parts
+    monkeypatch.setattr(bsu, "make_train", lambda *a, **k: pytest.fail("the parts' trainer was built"))
+    training = {"chunks": 3, "chunks_with_update": 1, "chunk_with_update_median_s": 0.5,
+                "chunk_without_update_median_s": None}
+    mode = {"num_runs": 2, "compile_s": 1.0, "amortised_env_steps_per_s": {"median": 5.0}, "trainings": [training]}
+    monkeypatch.setattr(bsu, "bench_state_update_modes", lambda config, **kw: {m: dict(mode) for m in kw["modes"]})
+    seen = []
+    res = bsu.bench_state_update(C.preset("tiny"), parts=False, modes=("map", "coalesce"), on_part=seen.append)
+    assert res["parts"] is False and not {"one_run", "in_turn", "at_once", "chunks_before"} & set(res)
+    assert list(res["modes"]) == ["map", "coalesce"] and res["modes"]["coalesce"]["speedup_vs_map"] == 1.0
+    assert seen and seen[0]["modes"] == {}  # reported before the trainings too
+    device = {"device_kind": "cpu", "platform": "cpu", "device_count": 1, "host_processor": "x86_64", "host_cpus": 2}
+    config = {"env": "env1", "n_beams": 40, "camera_width": 32, "camera_height": 24, "substeps": 4, "scan_length": 1,
+              "repeats": 1}
+    table = bench._table({"device": device, "config": config, "versions": {"jax": "-", "mujoco": "-"}, "env": [],
+                          "state_update": res})
+    assert "State-Net update (" not in table and re.search(r"^coalesce\s+2\s+1\.0\s+5\s+1\.00\s+3\s+1\s+0\.500\s+-$",
+                                                            table, re.MULTILINE), table

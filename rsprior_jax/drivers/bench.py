@@ -27,19 +27,18 @@ jitted per call) runs ``--seq-train-steps`` steps; its State-Net update is timed
 amortised at the trainer's schedule, and its 1200-episode wall time is extrapolated from the
 batched run's mean episode length (labelled as an estimate).
 
-State-Net update (``--sections state_update``): the preset is trained up to its first
-State-Net update (so the replay holds what it holds then), and then one update event is
-timed apart, each compiled ahead of time, warmed up and repeated: one run's E gradient steps,
-the refresh of its cached states, and the R runs' E steps one after another (``lax.map``,
-what ``state_update_mode="map"`` does when all are due) and all at once (``vmap``, what "vmap" and
-"coalesce" do). Then the same short training (``--episodes``, default the first two State-Net updates of
-the preset's schedule) runs under each of ``state_update_mode`` "map", "vmap" and "coalesce"
-(``--modes`` picks them and their order) in the same process, from the same initial state: each chunk
-compiled ahead of time (timed), two warm-up chunks, then the training timed up to ``min(--repeats, 3)``
-times (median); reported per mode are the amortised env-steps/s (env steps the runs took, a waiting
-run's steps not counted, over the chunks' wall time), the lockstep steps, the update events (chunks with
-a State-Net update, their median time and that of the chunks without) and each run's episode count and
-State-Net updates.
+State-Net update (``--sections state_update``): the preset is trained up to its first State-Net update
+(so the replay holds what it holds then), and then one update event is timed apart, each compiled ahead
+of time, warmed up and repeated: one run's E gradient steps, the refresh of its cached states, and the R
+runs' E steps one after another (``lax.map``, what ``state_update_mode="map"`` does when all are due)
+and all at once (``vmap``, what "vmap" and "coalesce" do); ``--no-update-parts`` skips these. Then the
+same short training (``--episodes``, default the first two State-Net updates of the preset's schedule)
+runs under each of ``state_update_mode`` "map", "vmap" and "coalesce" (``--modes`` picks them and their
+order) in the same process, from the same initial state: each chunk compiled ahead of time (timed), two
+warm-up chunks, then the training timed up to ``min(--repeats, 3)`` times (median); reported per mode
+are the amortised env-steps/s (env steps the runs took, a waiting run's steps not counted, over the
+chunks' wall time), the lockstep steps, the update events (chunks with a State-Net update, their median
+time and that of the chunks without) and each run's episode count and State-Net updates.
 
 Profile (``--sections profile``, not in the default sections): after two warm-up chunks the preset's
 training chunks (up to the preset's own episode budget, whatever ``--episodes``) are traced one by one
@@ -214,6 +213,8 @@ def parse_args(argv=None):
     p.add_argument("--modes", default=",".join(C.STATE_UPDATE_MODES),
                    help="state_update section: the state_update_mode trainings to run, in this order "
                         f"(default {','.join(C.STATE_UPDATE_MODES)})")
+    p.add_argument("--no-update-parts", dest="update_parts", action="store_false",
+                   help="state_update section: only the --modes trainings (not one update event's parts)")
     p.add_argument("--profile-dir", default="bench_profile",
                    help="folder of the profile section's traces (default bench_profile; replaced if it holds traces)")
     p.add_argument("--profile-top", type=int, default=15, help="kernels listed per traced chunk (default 15)")
@@ -295,7 +296,7 @@ def _table(report) -> str:
                      f"(step {sq['step_s'] * 1e3:.1f} ms, State-Net update {sq['state_update_s']:.2f} s), "
                      f"estimated run wall {sq['estimated_run_wall_s']:,.0f} s")
     su = report.get("state_update")
-    if su:
+    if su and "one_run" in su:
         lines.append(f"State-Net update ({su['state_update_steps']} steps, batch {su['state_batch_size']}): "
                      f"one run {su['one_run']['median_s']:.3f} s"
                      + (f", refresh of its {su['replay_transitions']:,} cached states "
@@ -304,6 +305,7 @@ def _table(report) -> str:
                      + f"; {su['num_runs']} runs in turn {su['in_turn']['median_s']:.3f} s, "
                      f"at once {su['at_once']['median_s']:.3f} s "
                      f"(at once / in turn {su['at_once_over_in_turn']:.2f})")
+    if su:
         lines.append(f"{'mode':<10}{'runs':>6}{'compile s':>11}{'env-steps/s':>14}{'x map':>7}{'chunks':>8}"
                      f"{'w/ update':>11}{'s/chunk w/':>12}{'s/chunk w/o':>13}")
         for mode, m in su.get("modes", {}).items():
@@ -415,7 +417,7 @@ def main(argv=None) -> dict:
                 save()
 
             report["state_update"] = bench_state_update(tcfg, args.seed, args.repeats, args.episodes, keep_part,
-                                                        modes=args.modes)
+                                                        modes=args.modes, parts=args.update_parts)
         if "profile" in args.sections:
             print(f"profile of {tcfg.num_seeds} runs' chunks into {args.profile_dir} ...", file=sys.stderr, flush=True)
             # the preset's own episode budget (not --episodes): the traced chunks must reach a State-Net update

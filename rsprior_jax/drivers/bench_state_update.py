@@ -23,36 +23,19 @@ def check_state_update(config):
 
 
 def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | None = None,
-                       on_part=None, modes=C.STATE_UPDATE_MODES) -> dict:
-    """One State-Net update event of the preset, its parts timed apart (see the module doc), then the trainings
-    of `modes` in that order. ``on_part(res)``, if given, gets the result so far after the parts and after each
-    mode's training. ``speedup_vs_map`` is given where "map" is among the modes."""
+                       on_part=None, modes=C.STATE_UPDATE_MODES, parts: bool = True) -> dict:
+    """One State-Net update event of the preset, its parts timed apart (see the module doc; ``parts=False``: not
+    measured, nor the training to the first update they need), then the trainings of `modes` in that order.
+    ``on_part(res)``, if given, gets the result so far after the parts and after each mode's training.
+    ``speedup_vs_map`` is given where "map" is among the modes."""
     check_state_update(config)
-    trainer = make_train(config)
     R = config.num_seeds
-    runs = trainer.init(*init_args(config, C.hypers(), seed))
-    first_update = lambda runs: int(np.asarray(runs.state_updates).min()) >= 1
-    trained = run_chunks(trainer.chunk, runs, signals=False, done=first_update,
-                         limit=chunk_limit(config, trainer.env.config.max_steps))
-    runs, chunks = trained.runs, trained.chunk
-    note(f"state_update: every run past its first update after {chunks} chunks")
-    args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
-    first = jax.tree_util.tree_map(lambda x: x[0], args)
-    one = trainer.state_update
     res = {"num_runs": R, "state_update_steps": config.state_update_steps, "state_batch_size": config.state_batch_size,
            "replay_transitions": config.num_envs * config.buffer_capacity,
-           "refresh_batch_size": config.refresh_batch_size,
-           "chunks_before": chunks, "first_update_reached": bool(int(np.asarray(runs.state_updates).min()) >= 1)}
-    parts = [("one_run", one, first), ("in_turn", lambda *a: jax.lax.map(lambda t: one(*t), a), args),
-             ("at_once", jax.vmap(one), args)]
-    if config.cache_features:
-        parts.append(("refresh", trainer.refresh_features, (first[0], first[2])))
-    for name, fn, fn_args in parts:
-        res[name] = timed_call(fn, *fn_args, repeats=repeats)
-        note(f"state_update: {name} compiled in {res[name]['compile_s']:.1f} s, median {res[name]['median_s']:.3f} s")
-    res["at_once_over_in_turn"] = res["at_once"]["median_s"] / res["in_turn"]["median_s"]
+           "refresh_batch_size": config.refresh_batch_size, "parts": parts}
+    if parts:
+        res.update(_event_parts(config, seed, repeats))
     res["device"] = device_info()
-    del trained, runs, args, first, parts, fn_args  # the replays of R runs: free them before the trainings below
     report_part = on_part or (lambda _res: None)
     report_part(dict(res, modes={}))
     res["modes"] = bench_state_update_modes(config, seed=seed, repeats=min(repeats, 3), episodes=episodes,
@@ -62,6 +45,30 @@ def bench_state_update(config, seed: int = 0, repeats: int = 5, episodes: int | 
         for m in res["modes"].values():
             m["speedup_vs_map"] = m["amortised_env_steps_per_s"]["median"] / base
     return res
+
+
+def _event_parts(config, seed: int, repeats: int) -> dict:
+    """The runs trained to their first State-Net update, then one update event's parts, each timed apart."""
+    trainer = make_train(config)
+    runs = trainer.init(*init_args(config, C.hypers(), seed))
+    first_update = lambda runs: int(np.asarray(runs.state_updates).min()) >= 1
+    trained = run_chunks(trainer.chunk, runs, signals=False, done=first_update,
+                         limit=chunk_limit(config, trainer.env.config.max_steps))
+    runs, chunks = trained.runs, trained.chunk
+    note(f"state_update: every run past its first update after {chunks} chunks")
+    args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
+    first = jax.tree_util.tree_map(lambda x: x[0], args)
+    one = trainer.state_update
+    res = {"chunks_before": chunks, "first_update_reached": bool(int(np.asarray(runs.state_updates).min()) >= 1)}
+    parts = [("one_run", one, first), ("in_turn", lambda *a: jax.lax.map(lambda t: one(*t), a), args),
+             ("at_once", jax.vmap(one), args)]
+    if config.cache_features:
+        parts.append(("refresh", trainer.refresh_features, (first[0], first[2])))
+    for name, fn, fn_args in parts:
+        res[name] = timed_call(fn, *fn_args, repeats=repeats)
+        note(f"state_update: {name} compiled in {res[name]['compile_s']:.1f} s, median {res[name]['median_s']:.3f} s")
+    res["at_once_over_in_turn"] = res["at_once"]["median_s"] / res["in_turn"]["median_s"]
+    return res  # the replays of R runs are freed on return, before the trainings
 
 
 def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: int | None = None,
