@@ -9,7 +9,7 @@
 #      (2 updates), REPEATS timed repeats (default 2), the modes in the order of MODES (default
 #      "map,coalesce,vmap": on 2026-12-21 the H100 and the H200 both stopped after map, so coalesce, the
 #      mode built to make many runs' updates coincide, comes next); SET: more --set items (a list, e.g.
-#      "coalesce_group=8"); NO_PARTS=1: the trainings only (not one update event's parts, ~130 s less);
+#      "coalesce_group=8"); NO_PARTS (any non-empty value): the trainings only (not one update event's parts, ~130 s less);
 #   2. env stepping, raycast="boxes" vs "mjx", side by side (experiments/cpu_boxcast_bench.py);
 #   3. the training benchmark: default preset, one run alone, the sequential training baseline;
 #   4. the profile of one chunk without and one with a State-Net update (the traces stay on the device, too
@@ -54,11 +54,11 @@ for s in ${STEPS:-1 4}; do
          --set cache_features=false state_update_mode=map --json "$OUT/bench_train_before.json" ;;
     7) i=0; while IFS= read -r flags; do
          i=$((i + 1)); cache=$(mktemp -d)
-         xla=$(echo ${XLA_FLAGS:-} $flags)  # trimmed: XLA reads a value that is not "--..." as a file name
+         read -ra words <<< "${XLA_FLAGS:-} $flags"; xla="${words[*]}"  # trimmed: XLA reads a value that is not "--..." as a file name
          echo "compile variant $i: XLA_FLAGS=$xla" | tee "$OUT/bench_compile_$i.flags"
          (if [ -n "$xla" ]; then export XLA_FLAGS=$xla; else unset XLA_FLAGS; fi
           RSPRIOR_JAX_CACHE=$cache step "bench_compile_$i" "${LIMIT_COMPILE:-120}" \
-            "${BENCH[@]}" --sections train --episodes 60 --json "$OUT/bench_compile_$i.json")
+            "${BENCH[@]}" --sections train --episodes 60 --json "$OUT/bench_compile_$i.json" < /dev/null)
          rm -rf "$cache"
        done <<< "${AUTOTUNE:-$(printf '%s\n' '' '--xla_gpu_autotune_level=0')}" ;;
     *) echo "unknown step $s (steps: 1-7)" >&2; exit 2 ;;

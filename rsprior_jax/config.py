@@ -89,12 +89,12 @@ class TrainConfig:
     """
     state_update_mode: str = "map"
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due
-    ones); 'coalesce': a due run waits, untouched (no env step, no DDQN update), until the other runs soon due are
-    due too or it has waited ``coalesce_wait_steps``, then all waiting runs update in one vmapped program (the
-    release rule is in ``rsprior_jax.train``). 'coalesce' changes when a run's update happens, not what it computes:
-    a run's results are those of 'vmap' bit for bit ('vmap' and 'map' differ by the float reassociation of a vmapped
-    update, and so does ``coalesce_group`` > 0). 'map' is faster than 'vmap' on both the CPU and the H100, and than
-    'coalesce' on an H200 (BENCHMARKS.md).
+    ones); 'coalesce': a due run waits, untouched (no env step, no DDQN update), until the other runs soon due
+    are due too or it has waited ``coalesce_wait_steps``, then all waiting runs update in one vmapped program
+    (the release rule is in ``rsprior_jax.train``). 'coalesce' changes when a run's update happens, not what it
+    computes: with ``coalesce_group=0`` a run's results are those of 'vmap' bit for bit; with G > 0, and 'vmap'
+    against 'map', they agree within the float reassociation of the update. 'map' is faster than 'vmap' on both
+    the CPU and the H100, and than 'coalesce' on an H200 (BENCHMARKS.md).
     """
     coalesce_wait_steps: int = 50
     """'coalesce' mode: the most lockstep steps a due run waits for the others before the waiting runs update (0: no
@@ -103,7 +103,8 @@ class TrainConfig:
     """
     coalesce_group: int = 0
     """'coalesce' mode: 0, a release computes every run's update in one vmapped program (kept by the waiting runs);
-    G > 0, only the waiting runs', gathered G at a time into a G-wide vmapped program (ceil(waiting / G) of them)."""
+    G > 0, only the waiting runs', gathered G at a time into a G-wide vmapped program (ceil(waiting / G) of them).
+    Other modes ignore it."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
     fusion: str = "rmsnorm"

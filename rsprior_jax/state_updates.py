@@ -46,10 +46,11 @@ def make_state_updates(
         )
 
     def state_update_of(runs, due, vmapped: bool, group: int = 0):
-        """The State-Net update of the `due` runs [R] bool: per due run in turn (``lax.map`` of a ``lax.cond``),
-        or with its E gradient steps computed for every run at once by one vmapped program (kept by the due
-        ones) and the rest (diagnostics, alignment, cached-state refresh: large batches through the State-Net,
-        which under vmap would be grouped convolutions) per due run in turn."""
+        """The State-Net update of the `due` runs [R] bool: per due run in turn (``lax.map`` of a ``lax.cond``), or
+        with its E gradient steps computed for every run at once by one vmapped program (kept by the due
+        ones; with `group` > 0 for the due runs only, `group` at a time: ``grouped_steps``) and the rest
+        (diagnostics, alignment, cached-state refresh: large batches through the State-Net, which under vmap
+        would be grouped convolutions) per due run in turn."""
 
         def steps(s_params, s_opt, replay, key, hypers):
             k_use, k_next = jax.random.split(key)
@@ -169,8 +170,10 @@ def grouped_steps(steps, runs, due, group: int):
 
     The due runs, in run order, are gathered `group` at a time (their variables and replays) into one
     `group`-wide ``vmap`` of ``steps``, ceil(due / group) programs in a ``while`` loop, and their results
-    scattered back; the last group is padded with an index past the runs, whose results are dropped."""
+    scattered back; the last group is padded with an index past the runs, whose results are dropped. Each group
+    copies its runs' whole replays (the gradient steps sample from them)."""
     n_runs = due.shape[0]
+    group = min(group, n_runs)  # a wider program would compute only pad slots
     n_groups = -(-n_runs // group)
     order = jnp.argsort(~due, stable=True)  # the due runs first, in run order
     idx_all = jnp.concatenate([jnp.where(due[order], order, n_runs), jnp.full(n_groups * group - n_runs, n_runs)])

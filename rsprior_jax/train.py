@@ -28,23 +28,24 @@ pay, one after another; ``"vmap"`` computes the update for every run at once and
 for the due ones (one wide program; slower where runs fall due at different steps, since
 every run then computes every update: BENCHMARKS.md).
 
-``"coalesce"`` makes the due runs' updates coincide without changing what any run computes,
-only when (in lockstep time). A run that falls due (at the end of one of its steps) waits: on
-the following lockstep steps its step is computed with the others' and dropped (its envs,
-replay, key, networks, optimisers, counters and log stay exactly as they were; it takes no
-env step and no DDQN update, and its ``env_steps`` does not count them). After each step the
-release rule (``schedule.coalesce_release``) decides: the waiting runs are released when the oldest has
-waited ``coalesce_wait_steps`` steps, or when no other run that will fall due later in its
-budget is expected to before that deadline (its remaining episodes to the K-th at its own
-episode rate so far, ``schedule.steps_to_due``). Finished runs, runs past ``max_state_updates`` and runs
-far behind so never hold the others. On release all waiting runs update in one vmapped program
-(as "vmap" computes it, with the gradient steps' convolutions as ``conv_impl`` says: "patches"
+``"coalesce"`` makes the due runs' updates coincide without changing what any run computes, only
+when (in lockstep time). A run that falls due (at the end of one of its steps) waits: on the
+following lockstep steps its step is computed with the others' and dropped (its envs, replay, key,
+networks, optimisers, counters and log stay exactly as they were; it takes no env step and no DDQN
+update, and its ``env_steps`` does not count them). After each step the release rule
+(``schedule.coalesce_release``) decides: the waiting runs are released when the oldest has waited
+``coalesce_wait_steps`` steps, or when no other run that will fall due later in its budget is
+expected to before that deadline (its remaining episodes to the K-th at its own episode rate so far,
+``schedule.steps_to_due``). Finished runs, runs past ``max_state_updates`` and runs far behind so
+never hold the others. On release all waiting runs update (with ``coalesce_group=0`` in one vmapped
+program over every run, as "vmap" computes it; with G > 0 only the waiting runs, G at a time,
+``state_updates.grouped_steps``; the gradient steps' convolutions as ``conv_impl`` says: "patches"
 and "slices" make them a batched matmul) and step again from the next lockstep step. Runs that start
-together with similar episode lengths reach their K-th episodes within a few steps of each
-other, so most updates become one event. Each run's episode log is that of "vmap" bit for bit;
-"vmap" and "map" differ only by the float reassociation of the vmapped update
-(tests/test_coalesce.py). A run's budget takes up to ``coalesce_wait_steps`` more lockstep
-steps per State-Net update (``schedule.chunk_limit``).
+together with similar episode lengths reach their K-th episodes within a few steps of each other, so
+most updates become one event. With ``coalesce_group=0`` each run's episode log is that of "vmap"
+bit for bit; "vmap" and "map", and ``coalesce_group`` G > 0 and 0, differ only by the float
+reassociation of the update (tests/test_coalesce.py). A run's budget takes up to
+``coalesce_wait_steps`` more lockstep steps per State-Net update (``schedule.chunk_limit``).
 """
 
 from __future__ import annotations

@@ -125,8 +125,9 @@ def _through_first_update(got, want):
 
 
 def test_grouped_release_equals_the_wide_one_through_the_first_update(coalesced):
-    """coalesce_group=2 (3 runs: a full group and a padded one) updates the same runs on the same lockstep steps
-    as the 3-wide release; the programs' widths differ, so the update agrees within float reassociation."""
+    """coalesce_group=2 (3 runs, so some release holds an odd number of runs: a padded group) updates the same runs
+    on the same lockstep steps as the 3-wide release; the programs' widths differ, so the update agrees within
+    float reassociation."""
     _, steps = coalesced
     first = lambda r: int(np.asarray(r.state_updates).min()) >= 1
     _, grouped = _steps("coalesce", until=first, coalesce_group=2)

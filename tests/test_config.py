@@ -46,6 +46,8 @@ def test_dicts_and_text_give_the_same_config():
     (dict(set=["env_overrides=x"]), "env_overrides is not set directly"),
     (dict(env="env9"), "unknown env 'env9'"),
     (dict(set=["state_dim=0"]), "config state_dim=0 is invalid"),
+    (dict(set=["coalesce_group=-1"]), "config coalesce_group=-1 is invalid; it must be a non-negative integer."),
+    (dict(set=["coalesce_wait_steps=-2"]), "config coalesce_wait_steps=-2 is invalid"),
 ])
 def test_bad_values_are_one_sentence(kw, message):
     with pytest.raises(ValueError) as e:

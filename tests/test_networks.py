@@ -60,6 +60,7 @@ def test_patch_convolutions_under_vmap_over_runs(impl):
         ((2, 13, 11, 2), (5, 3), (2, 3), "SAME"),  # odd sizes: uneven SAME padding
         ((2, 9, 10, 3), (3, 4), (1, 2), "VALID"),
         ((2, 366, 1), (7,), (2,), "VALID"),  # the LiDAR conv after its wrap-pad
+        ((2, 11, 11, 2), (2, 2), (4, 4), "SAME"),  # stride > window: gaps between patches, SAME pads nothing
     ],
 )
 def test_strided_patches_are_the_patch_convolutions(shape, window, strides, padding):

@@ -31,14 +31,15 @@ State-Net update (``--sections state_update``): the preset is trained up to its 
 (so the replay holds what it holds then), and then one update event is timed apart, each compiled ahead
 of time, warmed up and repeated: one run's E gradient steps, the refresh of its cached states, and the R
 runs' E steps one after another (``lax.map``, what ``state_update_mode="map"`` does when all are due)
-and all at once (``vmap``, what "vmap" and "coalesce" do); ``--no-update-parts`` skips these. Then the
-same short training (``--episodes``, default the first two State-Net updates of the preset's schedule)
-runs under each of ``state_update_mode`` "map", "vmap" and "coalesce" (``--modes`` picks them and their
-order) in the same process, from the same initial state: each chunk compiled ahead of time (timed), two
-warm-up chunks, then the training timed up to ``min(--repeats, 3)`` times (median); reported per mode
-are the amortised env-steps/s (env steps the runs took, a waiting run's steps not counted, over the
-chunks' wall time), the lockstep steps, the update events (chunks with a State-Net update, their median
-time and that of the chunks without) and each run's episode count and State-Net updates.
+and all at once (``vmap``, what "vmap" and "coalesce" do); ``--no-update-parts`` skips these and the
+training to the first update. Then the same short training (``--episodes``, default the first two
+State-Net updates of the preset's schedule) runs under each of ``state_update_mode`` "map", "vmap" and
+"coalesce" (``--modes`` picks them and their order) in the same process, from the same initial state:
+each chunk compiled ahead of time (timed), two warm-up chunks, then the training timed up to
+``min(--repeats, 3)`` times (median); reported per mode are the amortised env-steps/s (env steps the
+runs took, a waiting run's steps not counted, over the chunks' wall time), the lockstep steps, the
+update events (chunks with a State-Net update, their median time and that of the chunks without) and
+each run's episode count and State-Net updates.
 
 Profile (``--sections profile``, not in the default sections): after two warm-up chunks the preset's
 training chunks (up to the preset's own episode budget, whatever ``--episodes``) are traced one by one
