@@ -88,17 +88,17 @@ def make_state_updates(
                 lambda: (s_params, cached_states(replay), diagnostics),
             )
 
-        if vmapped and group:  # the due runs' gradient steps only, `group` runs per vmapped program
-            new_params, s_opt, terms, fractions, keys = grouped_steps(steps, runs, due, group)
-        elif vmapped:  # the gradient steps: one wide program instead of R narrow ones
-            new_params, s_opt, terms, fractions, keys = jax.vmap(steps)(
-                runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers
-            )
-            keep = lambda new, old: jax.tree_util.tree_map(
-                lambda a, b: jnp.where(due.reshape(-1, *[1] * (a.ndim - 1)), a, b), new, old
-            )
-            s_opt, terms, keys = keep(s_opt, runs.s_opt), keep(terms, runs.prior_terms), keep(keys, runs.key)
         if vmapped:
+            if group:  # the due runs' gradient steps only, `group` runs per vmapped program
+                new_params, s_opt, terms, fractions, keys = grouped_steps(steps, runs, due, group)
+            else:  # the gradient steps: one wide program instead of R narrow ones
+                new_params, s_opt, terms, fractions, keys = jax.vmap(steps)(
+                    runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers
+                )
+                keep = lambda new, old: jax.tree_util.tree_map(
+                    lambda a, b: jnp.where(due.reshape(-1, *[1] * (a.ndim - 1)), a, b), new, old
+                )
+                s_opt, terms, keys = keep(s_opt, runs.s_opt), keep(terms, runs.prior_terms), keep(keys, runs.key)
             s_params, feats, diag = jax.lax.map(
                 finish_per_run,
                 (
