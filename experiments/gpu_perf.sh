@@ -13,7 +13,8 @@
 #   2. env stepping, raycast="boxes" vs "mjx", side by side (experiments/cpu_boxcast_bench.py);
 #   3. the training benchmark: default preset, one run alone, the sequential training baseline;
 #   4. the profile of one chunk without and one with a State-Net update (the traces stay on the device, too
-#      big to return; their kernel rankings are in the JSON);
+#      big to return; their kernel rankings, with the HLO instructions behind each kernel, are in the JSON;
+#      SET: --set items for the preset, e.g. "num_seeds=24 conv_impl=slices state_update_mode=coalesce");
 #   5. env-only stepping, step_batch vs vmap(step), 4,096 and 16,384 envs;
 #   6. the training step without cached states and with per-run State-Net updates (the "before" row; a
 #      shorter budget, as only its steady rate is compared);
@@ -46,8 +47,10 @@ for s in ${STEPS:-1 4}; do
          --out "$OUT/bench_boxcast.json" ;;
     3) step bench_train "${LIMIT_TRAIN:-150}" "${BENCH[@]}" --sections train,runs,seq_train --runs 1 \
          --seq-train-steps 200 --json "$OUT/bench_train.json" ;;
-    4) step bench_profile "${LIMIT_PROFILE:-180}" "${BENCH[@]}" --sections profile \
-         --profile-dir /tmp/bench_profile --json "$OUT/bench_profile.json" ;;
+    4) extra=${SET:+_${SET//[^A-Za-z0-9]/_}}  # SET: --set items for the profiled preset (e.g. num_seeds=24)
+       rm -rf /tmp/bench_profile  # another config's traces
+       step "bench_profile$extra" "${LIMIT_PROFILE:-180}" "${BENCH[@]}" --sections profile \
+         --profile-dir /tmp/bench_profile ${SET:+--set $SET} --json "$OUT/bench_profile$extra.json" ;;
     5) step bench_env "${LIMIT_ENV:-200}" "${BENCH[@]}" --sections env --physics kinematic --step batch,vmap \
          --batch-sizes 4096,16384 --json "$OUT/bench_env.json" ;;
     6) step bench_train_before "${LIMIT_BEFORE:-120}" "${BENCH[@]}" --sections train --episodes 300 \

@@ -103,11 +103,20 @@ def test_top_kernels_ranks_device_ops_or_else_the_host_threads_ops(tmp_path):
     assert [(r["name"], r["total_ms"], r["count"], r["container"], r["op"]) for r in k["top"]] == [
         ("fusion.2", 3.0, 2, False, "jit(f)/dot_general"), ("while.7", 1.0, 1, True, None)]
     assert k["top"][0]["share"] == 0.75
+    assert k["top"][0]["hlo_ops"] == []  # these events name no instruction
     device = [{"ph": "M", "name": "process_name", "pid": 2, "args": {"name": "/device:GPU:0"}},
-              {"ph": "X", "pid": 2, "tid": 1, "name": "loop_fusion_3", "dur": 500}]
+              {"ph": "X", "pid": 2, "tid": 1, "name": "loop_fusion_3", "dur": 500},
+              *[{"ph": "X", "pid": 2, "tid": 1, "name": "memcpy32_post", "dur": d, "args": {"hlo_op": h}}
+                for d, h in ((100, "copy.4"), (500, "copy.9"), (250, "copy.4"), (50, "dynamic-update-slice.1"))]]
     _trace(tmp_path / "gpu", meta + host + device)
-    k = bench_profile.top_kernels(str(tmp_path / "gpu"), 5)
-    assert k["source"] == "device" and [r["name"] for r in k["top"]] == ["loop_fusion_3"]
+    k = bench_profile.top_kernels(str(tmp_path / "gpu"), 5, {"copy.9": "jit(f)/while/body/copy"},
+                                  {"copy.9": "f32[24,16]{1,0} copy(f32[24,16]{0,1} %p)"}, per_kernel=2)
+    assert k["source"] == "device" and [r["name"] for r in k["top"]] == ["memcpy32_post", "loop_fusion_3"]
+    # an op-less kernel (a copy, a library kernel) named by the instructions that launched it, by time
+    assert k["top"][0]["hlo_ops"] == [
+        {"hlo_op": "copy.9", "op": "jit(f)/while/body/copy", "hlo": "f32[24,16]{1,0} copy(f32[24,16]{0,1} %p)",
+         "total_ms": 0.5, "count": 1},
+        {"hlo_op": "copy.4", "op": None, "hlo": None, "total_ms": 0.35, "count": 2}]
 
 
 def test_hlo_ops_name_each_instruction_by_its_jax_op():
@@ -120,6 +129,9 @@ def test_hlo_ops_name_each_instruction_by_its_jax_op():
     ops = bench_profile.hlo_ops(text)
     assert ops and any(v.startswith("jit(") for v in ops.values())
     assert any("dot_general" in v for v in ops.values()) and any("tanh" in v for v in ops.values())
+    defs = bench_profile.hlo_instructions(text)
+    assert set(ops) <= set(defs) and all("metadata=" not in d and len(d) <= 200 for d in defs.values())
+    assert any(" dot(" in d or "custom-call(" in d or "fusion(" in d for d in defs.values())
 
 
 def test_a_stopped_bench_keeps_what_it_measured_in_its_json(tmp_path, monkeypatch):

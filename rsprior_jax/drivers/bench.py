@@ -330,6 +330,10 @@ def _table(report) -> str:
                 lines.append(f"  {r['total_ms']:>10,.2f} ms {r['share']:>6.1%} x{r['count']:<6} {r['name']}"
                              + ("  (contains its body)" if r["container"] else "")
                              + (f"  {r['op']}" if r["op"] else ""))
+                named = [h for h in r.get("hlo_ops", []) if h["hlo_op"] != r["name"]]  # not the kernel itself
+                for h in named:  # the instructions behind the kernel (an op-less library kernel's, a copy's)
+                    lines.append(f"      {h['total_ms']:>10,.2f} ms x{h['count']:<6} {h['hlo_op']}"
+                                 + (f" = {h['hlo']}" if h["hlo"] else "") + (f"  {h['op']}" if h["op"] else ""))
     return "\n".join(lines)
 
 

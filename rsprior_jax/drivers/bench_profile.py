@@ -34,15 +34,29 @@ def hlo_ops(hlo_text: str) -> dict:
     return out
 
 
-def top_kernels(trace_dir: str, top: int = 15, ops: dict | None = None) -> dict:
+def hlo_instructions(hlo_text: str, width: int = 200) -> dict:
+    """{instruction name: its definition (shape, opcode, operands; at most `width` characters, no metadata)} of an
+    optimised HLO module's text, each name also with '.' as '_'."""
+    out = {}
+    for m in re.finditer(r"^\s*(?:ROOT )?%?([\w.\-]+) = ([^\n]*)$", hlo_text, re.MULTILINE):
+        text = m.group(2).split(", metadata=")[0][:width]
+        out[m.group(1)] = out[m.group(1).replace(".", "_")] = text
+    return out
+
+
+def top_kernels(trace_dir: str, top: int = 15, ops: dict | None = None, instructions: dict | None = None,
+                per_kernel: int = 3) -> dict:
     """The kernels of the Perfetto trace under `trace_dir`, ranked by total time.
 
     Kernels: the complete events of device processes ("/device:..."); where there are none (a CPU
     backend), those of the host's non-Python threads (the XLA ops), less the executor's own wrapper
     events (C++ names, "A::B"). Returns {"source", "total_ms", "top": [{name, op, total_ms, count, share,
-    container}]}; ``op``: the JAX op the kernel came from (`ops`, ``hlo_ops`` of the compiled program), ``share``
-    of the ranked events' total, ``container`` for while/cond/call ops, whose time includes their bodies' ops
-    (also listed on their own).
+    container, hlo_ops}]}; ``op``: the JAX op the kernel came from (`ops`, ``hlo_ops`` of the compiled program),
+    ``share`` of the ranked events' total, ``container`` for while/cond/call ops, whose time includes their bodies'
+    ops (also listed on their own); ``hlo_ops``: the `per_kernel` HLO instructions that launched the kernel most
+    (by time; the events' ``hlo_op`` argument, where the trace has one), each {hlo_op, op, hlo, total_ms, count}
+    with its JAX op and its definition (`instructions`, ``hlo_instructions``) where known: a library kernel
+    (cuDNN, cuBLAS) or a copy carries no op of its own, its instruction does.
     """
     files = glob.glob(os.path.join(trace_dir, "**", "*.trace.json.gz"), recursive=True)
     if not files:
@@ -61,13 +75,22 @@ def top_kernels(trace_dir: str, top: int = 15, ops: dict | None = None) -> dict:
         kernels = [e for e in complete if threads.get((e["pid"], e.get("tid"))) != "python" and "::" not in e["name"]]
         source = "host threads"
     total, count = collections.Counter(), collections.Counter()
+    by_op = collections.defaultdict(collections.Counter)  # kernel name -> {hlo_op: ms}
+    op_count = collections.Counter()  # (kernel name, hlo_op) -> launches
     for e in kernels:
         total[e["name"]] += e.get("dur", 0) / 1e3
         count[e["name"]] += 1
+        hlo_op = (e.get("args") or {}).get("hlo_op")
+        if hlo_op:
+            by_op[e["name"]][hlo_op] += e.get("dur", 0) / 1e3
+            op_count[e["name"], hlo_op] += 1
     ranked = sum(total.values())
-    ops = ops or {}
+    ops, instructions = ops or {}, instructions or {}
+    sources = lambda name: [{"hlo_op": h, "op": ops.get(h), "hlo": instructions.get(h), "total_ms": ms,
+                             "count": op_count[name, h]} for h, ms in by_op[name].most_common(per_kernel)]
     rows = [{"name": name, "op": ops.get(name.removeprefix("end: ")), "total_ms": ms, "count": count[name],
-             "share": ms / ranked if ranked else None, "container": name.split(".")[0] in CONTAINERS}
+             "share": ms / ranked if ranked else None, "container": name.split(".")[0] in CONTAINERS,
+             "hlo_ops": sources(name)}
             for name, ms in total.most_common(top)]
     return {"source": source, "total_ms": ranked, "top": rows}
 
@@ -90,7 +113,8 @@ def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chu
     t0 = time.perf_counter()
     compiled = trainer.chunk.lower(runs).compile()
     note(f"profile: training chunk compiled in {time.perf_counter() - t0:.1f} s")
-    ops = hlo_ops(compiled.as_text())
+    text = compiled.as_text()
+    ops, instructions = hlo_ops(text), hlo_instructions(text)
     limit = chunk_limit(config, trainer.env.config.max_steps)
     done = budget_reached(config.episodes)
     for _ in range(warmup_chunks):
@@ -120,7 +144,8 @@ def bench_profile(config, out_dir: str, seed: int = 0, top: int = 15, warmup_chu
             shutil.rmtree(where)
         else:
             t0 = time.perf_counter()
-            kept[kind] = {"chunk": number, "chunk_s": seconds, "trace_dir": where, **top_kernels(where, top, ops)}
+            ranked = top_kernels(where, top, ops, instructions)
+            kept[kind] = {"chunk": number, "chunk_s": seconds, "trace_dir": where, **ranked}
             note(f"profile: chunk {number} ({kind}) kernels ranked in {time.perf_counter() - t0:.1f} s")
             if on_kind is not None:
                 on_kind({**head, **kept})
