@@ -46,7 +46,9 @@ training chunks (up to the preset's own episode budget, whatever ``--episodes``)
 with ``jax.profiler.trace`` (a Perfetto trace per chunk, under
 ``--profile-dir``) until one chunk without and one with a State-Net update are kept; for each, the
 kernels (device ops; on a CPU, the XLA ops of its worker threads) are ranked by total time. A
-``while``/``cond``/``call`` op contains the ops of its body, which are counted again on their own.
+``while``/``cond``/``call`` op contains the ops of its body, which are counted again on their own. Each
+ranked kernel also lists the HLO instructions that launched it most (the trace's ``hlo_op``), with their JAX
+ops and definitions: a cuDNN/cuBLAS kernel or a device copy names no op of its own.
 """
 
 from __future__ import annotations
