@@ -48,7 +48,6 @@ for s in ${STEPS:-1 4}; do
     3) step bench_train "${LIMIT_TRAIN:-150}" "${BENCH[@]}" --sections train,runs,seq_train --runs 1 \
          --seq-train-steps 200 --json "$OUT/bench_train.json" ;;
     4) extra=${SET:+_${SET//[^A-Za-z0-9]/_}}  # SET: --set items for the profiled preset (e.g. num_seeds=24)
-       rm -rf /tmp/bench_profile  # another config's traces
        step "bench_profile$extra" "${LIMIT_PROFILE:-180}" "${BENCH[@]}" --sections profile \
          --profile-dir /tmp/bench_profile ${SET:+--set $SET} --json "$OUT/bench_profile$extra.json" ;;
     5) step bench_env "${LIMIT_ENV:-200}" "${BENCH[@]}" --sections env --physics kinematic --step batch,vmap \
