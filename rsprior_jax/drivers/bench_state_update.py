@@ -59,7 +59,7 @@ def _event_parts(config, seed: int, repeats: int) -> dict:
     args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
     first = jax.tree_util.tree_map(lambda x: x[0], args)
     one = trainer.state_update
-    res = {"chunks_before": chunks, "first_update_reached": bool(int(np.asarray(runs.state_updates).min()) >= 1)}
+    res = {"chunks_before": chunks, "first_update_reached": first_update(runs)}
     parts = [("one_run", one, first), ("in_turn", lambda *a: jax.lax.map(lambda t: one(*t), a), args),
              ("at_once", jax.vmap(one), args)]
     if config.cache_features:
