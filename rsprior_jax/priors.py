@@ -138,8 +138,13 @@ def _order_statistic(values, pool, frac, largest):
     return jnp.where(m > 0, ordered[k - 1], 0.0)
 
 
+def sort_gates(dynamics_pair_frac, causality_pair_frac):
+    """``pair_thresholds``' ``sort`` gates: whether any of the given fractions (scalars, or one per run) is > 0."""
+    return tuple(jnp.any(jnp.asarray(f, jnp.float32) > 0) for f in (dynamics_pair_frac, causality_pair_frac))
+
+
 def pair_thresholds(reward, reward_next, valid, dynamics_pair_frac=0.0, causality_pair_frac=0.0,
-                    reward_change_tol=0.05, reward_diff_tol=0.05):
+                    reward_change_tol=0.05, reward_diff_tol=0.05, sort=None):
     """Tolerances for ``prior_losses``: absolute, or chosen per batch to put a fraction of the pairs in each mask.
 
     Args:
@@ -150,6 +155,10 @@ def pair_thresholds(reward, reward_next, valid, dynamics_pair_frac=0.0, causalit
       causality_pair_frac: 0 keeps ``reward_diff_tol``; f > 0 picks the difference tolerance that puts the
         fraction f of the ``i != j`` pairs with the largest ``|r_j - r_i|`` in the "different reward" condition.
       May be traced scalars (a sweep varies them without recompiling).
+      sort: ``(dynamics, causality)`` scalar bools, whether each order statistic is computed at all (default:
+        ``(dynamics_pair_frac > 0, causality_pair_frac > 0)``); a fraction > 0 needs its gate on. Under a
+        ``vmap`` over per-run fractions give unbatched gates (e.g. any run's fraction > 0, ``sort_gates``): a
+        ``lax.cond`` on a batched predicate computes both branches, here two sorts of B^2 entries.
 
     Returns ``(reward_change_tol, reward_diff_tol)``, float32 scalars for ``prior_losses``.
 
@@ -166,9 +175,10 @@ def pair_thresholds(reward, reward_next, valid, dynamics_pair_frac=0.0, causalit
     f_dyn = jnp.asarray(dynamics_pair_frac, jnp.float32)
     f_caus = jnp.asarray(causality_pair_frac, jnp.float32)
     # Sorted only where asked for (the B^2 sort is the cost of this option).
+    sort_dyn, sort_caus = sort_gates(f_dyn, f_caus) if sort is None else sort
     zero = jnp.zeros((), jnp.float32)
-    v_dyn = jax.lax.cond(f_dyn > 0, lambda: _order_statistic(change_gap, dynamics_pool, f_dyn, False), lambda: zero)
-    v_caus = jax.lax.cond(f_caus > 0, lambda: _order_statistic(reward_gap, causality_pool, f_caus, True), lambda: zero)
+    v_dyn = jax.lax.cond(sort_dyn, lambda: _order_statistic(change_gap, dynamics_pool, f_dyn, False), lambda: zero)
+    v_caus = jax.lax.cond(sort_caus, lambda: _order_statistic(reward_gap, causality_pool, f_caus, True), lambda: zero)
     change_tol = jnp.where(f_dyn > 0, jnp.nextafter(v_dyn, jnp.float32(jnp.inf)),
                            jnp.asarray(reward_change_tol, jnp.float32))
     diff_tol = jnp.where(f_caus > 0, jnp.maximum(jnp.nextafter(v_caus, jnp.float32(-jnp.inf)), 0.0),

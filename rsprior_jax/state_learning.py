@@ -30,14 +30,18 @@ from rsprior_jax.networks import Decoder, StateNet, reconstruction_loss
 from rsprior_jax.sim.sensors import LIDAR_MAX_RANGE
 
 PRIOR_TERMS = ("temporal_coherence", "proportionality", "causality", "repeatability", "regularisation", "total")
+# The loss's optional parts, each behind a ``lax.cond``: the sorts of the batch-relative tolerances and the priors
+# on each branch's own prediction. ``gates(hypers)`` says whether any of the runs of `hypers` needs each.
+GATES = ("dynamics_sort", "causality_sort", "branch_priors")
 
 
 @dataclasses.dataclass(frozen=True)
 class StateLearning:
     sample_batch: Callable  # (replay, key) -> a State-Net training minibatch
-    loss_and_fractions: Callable  # (params, batch, hypers[, reg_sum_grad]) -> (loss, (terms, fractions))
+    loss_and_fractions: Callable  # (params, batch, hypers[, reg_sum_grad, gates]) -> (loss, (terms, fractions))
     loss: Callable  # (params, batch, hypers) -> (loss, PRIOR_TERMS terms)
-    update_steps: Callable  # (params, opt, replay, key, hypers) -> (params, opt, last terms, mean fractions)
+    update_steps: Callable  # (params, opt, replay, key, hypers[, gates]) -> (params, opt, last terms, mean fractions)
+    gates: Callable  # (hypers of one run or of several [R]) -> GATES scalar bools
 
 
 def make_state_learning(
@@ -54,11 +58,20 @@ def make_state_learning(
             return buffer.sample(replay, key, config.state_batch_size)
         return buffer.sample_consecutive(replay, key, config.state_batch_size)
 
-    def loss_and_fractions(p, batch, hypers, reg_sum_grad=True):
+    def gates(hypers):
+        """{GATES: scalar bool}: whether the optional parts are computed. `hypers`: one run's, or several runs'
+        (leading axis [R]), then whether any run needs each part. Under a vmap over runs the gates must be
+        computed outside it and passed unbatched: a ``lax.cond`` on a batched predicate computes both branches,
+        so every run would pay for two B^2 sorts and the branch priors (and their gradients) in every step."""
+        dyn, caus = priors.sort_gates(hypers["dynamics_pair_frac"], hypers["causality_pair_frac"])
+        return dict(zip(GATES, (dyn, caus, jnp.any(jnp.asarray(hypers["w_branch"]) > 0))))
+
+    def loss_and_fractions(p, batch, hypers, reg_sum_grad=True, gate=None):
         """The loss -> (loss, (PRIOR_TERMS terms, mask fractions {dynamics_pair_frac, causality_pair_frac})).
 
         ``reg_sum_grad=False``: the w_reg_sum term is in the value but not in the gradient (the caller adds its
-        gradient with ``priors.add_kernel_sq_sum_grad``).
+        gradient with ``priors.add_kernel_sq_sum_grad``). `gate`: ``gates``' dict (default: this run's own); a part
+        gated on is computed and then used only where this run's hyperparameter asks for it.
         """
         if rep == "autoencoder":
             obs = batch["obs"]
@@ -70,6 +83,7 @@ def make_state_learning(
                 {k: loss if k == "total" else jnp.zeros_like(loss) for k in PRIOR_TERMS},
                 {"dynamics_pair_frac": nan, "causality_pair_frac": nan},
             )
+        gate = gates(hypers) if gate is None else gate
         first, second = batch
         valid = ~(first["terminated"] | first["truncated"])
         tgt = first["target"] if multi else None
@@ -85,6 +99,7 @@ def make_state_learning(
             hypers["causality_pair_frac"],
             hypers["reward_change_tol"],
             hypers["reward_diff_tol"],
+            sort=(gate["dynamics_sort"], gate["causality_sort"]),
         )
         pairs = (first["reward"], second["reward"], first["action"], valid, config.prior_kind, *tols)
         weights = {k: hypers[k] for k in priors.DEFAULT_WEIGHTS}
@@ -105,7 +120,10 @@ def make_state_learning(
         zero = jnp.zeros((), jnp.float32)
         reg_sum = hypers["w_reg_sum"] * priors.kernel_sq_sum(p)
         loss = loss + (reg_sum if reg_sum_grad else jax.lax.stop_gradient(reg_sum))
-        loss = loss + jax.lax.cond(hypers["w_branch"] > 0, lambda: hypers["w_branch"] * branch_priors(), lambda: zero)
+        w_branch = hypers["w_branch"]
+        loss = loss + jax.lax.cond(
+            gate["branch_priors"], lambda: jnp.where(w_branch > 0, w_branch * branch_priors(), zero), lambda: zero
+        )
         terms["total"] = loss
         return loss, (terms, priors.mask_fractions(*pairs))
 
@@ -114,14 +132,18 @@ def make_state_learning(
         value, (terms, _) = loss_and_fractions(p, batch, hypers)
         return value, terms
 
-    def update_steps(params, opt, replay, key, hypers):
+    def update_steps(params, opt, replay, key, hypers, gate=None):
         """E gradient steps of the loss, each on a fresh replay minibatch
-        -> (params, opt, last step's terms, mask fractions averaged over the steps)."""
+        -> (params, opt, last step's terms, mask fractions averaged over the steps). `gate`: as in
+        ``loss_and_fractions``; a vmap over runs passes the runs' ``gates`` unbatched."""
+        gate = gates(hypers) if gate is None else gate
 
         def one(carry, k):
             p, o = carry
             batch = sample_batch(replay, k)
-            (_, aux), grads = jax.value_and_grad(loss_and_fractions, has_aux=True)(p, batch, hypers, rep != "priors")
+            (_, aux), grads = jax.value_and_grad(loss_and_fractions, has_aux=True)(
+                p, batch, hypers, rep != "priors", gate
+            )
             if rep == "priors":
                 grads = priors.add_kernel_sq_sum_grad(grads, p, hypers["w_reg_sum"])
             updates, o = tx.update(grads, o, p)
@@ -137,4 +159,4 @@ def make_state_learning(
             jax.tree_util.tree_map(lambda f: jnp.mean(f, 0), fractions),
         )
 
-    return StateLearning(sample_batch, loss_and_fractions, loss, update_steps)
+    return StateLearning(sample_batch, loss_and_fractions, loss, update_steps, gates)

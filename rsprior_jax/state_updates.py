@@ -52,9 +52,9 @@ def make_state_updates(
         (diagnostics, alignment, cached-state refresh: large batches through the State-Net, which under vmap
         would be grouped convolutions) per due run in turn."""
 
-        def steps(s_params, s_opt, replay, key, hypers):
+        def steps(s_params, s_opt, replay, key, hypers, gate=None):
             k_use, k_next = jax.random.split(key)
-            return (*learning.update_steps(s_params, s_opt, replay, k_use, hypers), k_next)
+            return (*learning.update_steps(s_params, s_opt, replay, k_use, hypers, gate), k_next)
 
         def finish(s_params, new_params, fractions, q_params, q_target, replay, hypers):
             new_params, diag = after_update(s_params, new_params, fractions, q_params, q_target, replay, hypers)
@@ -90,10 +90,11 @@ def make_state_updates(
 
         if vmapped:
             if group:  # the due runs' gradient steps only, `group` runs per vmapped program
-                new_params, s_opt, terms, fractions, keys = grouped_steps(steps, runs, due, group)
-            else:  # the gradient steps: one wide program instead of R narrow ones
-                new_params, s_opt, terms, fractions, keys = jax.vmap(steps)(
-                    runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers
+                new_params, s_opt, terms, fractions, keys = grouped_steps(steps, runs, due, group, learning.gates)
+            else:  # the gradient steps: one wide program instead of R narrow ones, its loss's parts gated on where
+                # any run needs them (unbatched gates: see ``StateLearning.gates``)
+                new_params, s_opt, terms, fractions, keys = jax.vmap(steps, in_axes=(0, 0, 0, 0, 0, None))(
+                    runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, learning.gates(runs.hypers)
                 )
                 keep = lambda new, old: jax.tree_util.tree_map(
                     lambda a, b: jnp.where(due.reshape(-1, *[1] * (a.ndim - 1)), a, b), new, old
@@ -164,14 +165,15 @@ def make_state_updates(
     return StateUpdates(maybe_state_update=maybe_state_update, coalesced_state_update=coalesced_state_update)
 
 
-def grouped_steps(steps, runs, due, group: int):
+def grouped_steps(steps, runs, due, group: int, gates):
     """The E gradient steps of the `due` runs [R] bool only -> ``steps``' results for every run [R] (a run not
     due keeps its State-Net params, optimiser, loss terms and key; its fractions are zero, and unused).
 
     The due runs, in run order, are gathered `group` at a time (their variables and replays) into one
     `group`-wide ``vmap`` of ``steps``, ceil(due / group) programs in a ``while`` loop, and their results
     scattered back; the last group is padded with an index past the runs, whose results are dropped. Each group
-    copies its runs' whole replays (the gradient steps sample from them)."""
+    copies its runs' whole replays (the gradient steps sample from them). `gates(hypers)`: the loss's optional parts
+    any of the group's runs needs (``StateLearning.gates``), passed to ``steps`` unbatched."""
     n_runs = due.shape[0]
     group = min(group, n_runs)  # a wider program would compute only pad slots
     n_groups = -(-n_runs // group)
@@ -185,7 +187,8 @@ def grouped_steps(steps, runs, due, group: int):
     def one_group(g, acc):
         idx = jax.lax.dynamic_slice(idx_all, (g * group,), (group,))
         take = lambda a: a[jnp.minimum(idx, n_runs - 1)]  # a pad slot computes the last run's copy, then is dropped
-        out = jax.vmap(steps)(*jax.tree_util.tree_map(take, inputs))
+        group_inputs = jax.tree_util.tree_map(take, inputs)
+        out = jax.vmap(steps, in_axes=(0, 0, 0, 0, 0, None))(*group_inputs, gates(group_inputs[-1]))
         return jax.tree_util.tree_map(lambda a, v: a.at[idx].set(v, mode="drop"), acc, out)
 
     return jax.lax.fori_loop(0, -(-jnp.sum(due) // group), one_group, init)

@@ -123,7 +123,8 @@ class Trainer:
     q_net: QNet
     state_loss: Callable  # (s_params, batch, hypers) -> (loss, terms); batch from sample_state_batch
     sample_state_batch: Callable  # (replay, key) -> a State-Net training minibatch
-    state_update: Callable  # (s_params, s_opt, replay, key, hypers) -> (s_params, s_opt, terms): one run's E steps
+    state_update: Callable  # (s_params, s_opt, replay, key, hypers[, gate]) -> (s_params, s_opt, terms): E steps
+    state_update_gates: Callable  # (hypers of one run or [R] runs) -> the gate of state_update (StateLearning.gates)
     refresh_features: Callable  # (s_params, replay) -> {"feat", "next_feat"}: one run's cached states recomputed
     probe_scores: Callable = None  # RunState [R] -> {probe_r2_*: [R]}: the probe R^2 of any representation, now
 
@@ -325,9 +326,10 @@ def make_train(config: TrainConfig) -> Trainer:
 
     learning = state_learning.make_state_learning(config, state_net_update, decoder, s_tx, multi)
 
-    def state_update_one(s_params, s_opt, replay, key, hypers):
-        """E gradient steps of the State-Net loss, each on a fresh replay minibatch."""
-        return learning.update_steps(s_params, s_opt, replay, key, hypers)[:3]
+    def state_update_one(s_params, s_opt, replay, key, hypers, gate=None):
+        """E gradient steps of the State-Net loss, each on a fresh replay minibatch (`gate`: ``StateLearning.gates``;
+        under a vmap over runs, pass the runs' gates unbatched)."""
+        return learning.update_steps(s_params, s_opt, replay, key, hypers, gate)[:3]
 
     diagnose = make_update_diagnostics(config, env, features, q_learning.td_loss)
     updates = make_state_updates(config, learning, diagnose.after_update, refresh_features, cached)
@@ -393,6 +395,7 @@ def make_train(config: TrainConfig) -> Trainer:
         state_loss=learning.loss,
         sample_state_batch=learning.sample_batch,
         state_update=state_update_one,
+        state_update_gates=learning.gates,
         refresh_features=refresh_features,
         probe_scores=lambda runs: (diagnose.probe_set(), probe_scores(runs.s_params))[1],
     )

@@ -205,7 +205,7 @@ def test_grouped_steps_compute_the_due_runs_only(group, due):
     R = len(due)
     due = jnp.asarray(due, bool)
 
-    def steps(p, opt, replay, key, hypers):  # (params, opt, terms, fractions, key) as StateLearning's steps give
+    def steps(p, opt, replay, key, hypers, gate=None):  # (params, opt, terms, fractions, key), as the real steps
         new = {"w": p["w"] * hypers["lr"] + replay["x"].sum()}
         return new, opt + 1.0, {"total": replay["x"].mean()}, {"frac": replay["x"][0]}, key + 7
 
@@ -217,7 +217,7 @@ def test_grouped_steps_compute_the_due_runs_only(group, due):
         hypers={"lr": jnp.linspace(0.5, 1.5, R)},
         prior_terms={"total": -jnp.ones(R)},
     )
-    got = jax.jit(lambda d: grouped_steps(steps, runs, d, group))(due)
+    got = jax.jit(lambda d: grouped_steps(steps, runs, d, group, lambda hypers: None))(due)
     wide = jax.vmap(steps)(runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
     kept = (runs.s_params, runs.s_opt, runs.prior_terms, {"frac": jnp.zeros(R)}, runs.key)
     mask = np.asarray(due)

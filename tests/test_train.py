@@ -12,7 +12,7 @@ import pytest
 from rsprior_jax import config as C
 from rsprior_jax.drivers import experiments as X
 from rsprior_jax.drivers import runner
-from rsprior_jax.train import make_train
+from rsprior_jax.train import PRIOR_TERMS, make_train
 
 TINY = dict(episodes=10, random_episodes=4, state_update_every=3, chunk_steps=20)
 
@@ -207,3 +207,47 @@ def test_cached_states_match_the_state_net_and_change_nothing():
                 fresh = tr.state_net.apply(p, d[obs]["camera"][r, env, :n], d[obs]["lidar"][r, env, :n])
                 np.testing.assert_allclose(d[feat][r, env, :n], fresh, atol=1e-5)
     np.testing.assert_allclose(returns[True], returns[False], rtol=1e-5, atol=1e-4)
+
+
+def _sorts_outside_conds(jaxpr, inside=False):
+    """Number of ``sort`` equations of `jaxpr` (nested jaxprs too) that no ``cond`` branch holds."""
+    n = 0
+    for eqn in jaxpr.eqns:
+        n += eqn.primitive.name == "sort" and not inside
+        for p in eqn.params.values():
+            for sub in p if isinstance(p, (list, tuple)) else [p]:
+                sub = getattr(sub, "jaxpr", sub)
+                if hasattr(sub, "eqns"):
+                    n += _sorts_outside_conds(sub, inside or eqn.primitive.name == "cond")
+    return n
+
+
+def test_vmapped_state_update_gates_its_optional_parts_once_for_all_runs():
+    """Under a vmap over runs the loss's optional parts (the batch-relative tolerances' sorts, the branch priors) sit
+    behind unbatched gates (any run needs them?), not per-run conds that the vmap would turn into both branches; each
+    run still gets the update of its own hyperparameters: the vmapped update's loss terms equal each run's own,
+    unbatched, within float reassociation, with the parts gated on for one run of two and with them off for both.
+    (Its parameters are not compared: Adam's normalisation turns ulps in near-zero gradients into whole steps, as it
+    did between the batched and the unbatched programs before the gates.)"""
+    tr = make_train(C.preset("tiny", state_update_steps=3))
+    mixed = {**C.hypers(), "dynamics_pair_frac": [0.0, 0.3], "causality_pair_frac": [0.2, 0.0], "w_branch": [0.0, 0.5]}
+    terms = {}
+    for name, hypers in (("mixed", mixed), ("plain", C.hypers())):
+        h = {k: jnp.broadcast_to(jnp.asarray(v, jnp.float32), (2,)) for k, v in hypers.items()}
+        runs = tr.init(jax.random.split(jax.random.PRNGKey(2), 2), h)
+        while int(np.asarray(runs.episodes).min()) < 4:  # a replay with transitions to sample
+            runs, _ = tr.chunk(runs)
+        args = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
+        gate = tr.state_update_gates(runs.hypers)
+        assert {k: bool(v) for k, v in gate.items()} == dict.fromkeys(gate, name == "mixed")
+        wide = lambda *a: jax.vmap(tr.state_update, in_axes=(0, 0, 0, 0, 0, None))(*a, gate)
+        assert _sorts_outside_conds(jax.make_jaxpr(wide)(*args).jaxpr) == 0
+        assert _sorts_outside_conds(jax.make_jaxpr(jax.vmap(tr.state_update))(*args).jaxpr) == 2  # batched gates
+        terms[name] = {k: np.asarray(v) for k, v in jax.jit(wide)(*args)[2].items()}
+        for r in range(2):
+            own = jax.jit(tr.state_update)(*jax.tree_util.tree_map(lambda x: x[r], args))[2]
+            for k in PRIOR_TERMS:
+                np.testing.assert_allclose(terms[name][k][r], np.asarray(own[k]), rtol=1e-4, atol=1e-6, err_msg=k)
+    # The options change each run's loss (the quantile tolerance run 0's causality, the branch priors run 1's total).
+    assert terms["mixed"]["causality"][0] != terms["plain"]["causality"][0]
+    assert terms["mixed"]["total"][1] > 1.5 * terms["plain"]["total"][1]

@@ -60,14 +60,19 @@ def _event_parts(config, seed: int, repeats: int) -> dict:
     first = jax.tree_util.tree_map(lambda x: x[0], args)
     one = trainer.state_update
     res = {"chunks_before": chunks, "first_update_reached": first_update(runs)}
+    gate = trainer.state_update_gates(runs.hypers)  # unbatched: the loss's optional parts any run needs
+    # "at_once" as the trainer's vmapped updates compute it; "at_once_batched_gates" as they did before the gates
+    # were unbatched (each run's own gates under the vmap: both sides of each gated part computed for every run).
     parts = [("one_run", one, first), ("in_turn", lambda *a: jax.lax.map(lambda t: one(*t), a), args),
-             ("at_once", jax.vmap(one), args)]
+             ("at_once", lambda *a: jax.vmap(one, in_axes=(0, 0, 0, 0, 0, None))(*a, gate), args),
+             ("at_once_batched_gates", jax.vmap(one), args)]
     if config.cache_features:
         parts.append(("refresh", trainer.refresh_features, (first[0], first[2])))
     for name, fn, fn_args in parts:
         res[name] = timed_call(fn, *fn_args, repeats=repeats)
         note(f"state_update: {name} compiled in {res[name]['compile_s']:.1f} s, median {res[name]['median_s']:.3f} s")
     res["at_once_over_in_turn"] = res["at_once"]["median_s"] / res["in_turn"]["median_s"]
+    res["batched_gates_over_at_once"] = res["at_once_batched_gates"]["median_s"] / res["at_once"]["median_s"]
     return res  # the replays of R runs are freed on return, before the trainings
 
 
