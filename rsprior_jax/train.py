@@ -26,7 +26,10 @@ on the steps where no run is due. When some run is due, ``state_update_mode="map
 default) runs a per-run ``lax.cond`` inside a ``lax.map`` over runs, so only the due runs
 pay, one after another; ``"vmap"`` computes the update for every run at once and keeps it
 for the due ones (one wide program; slower where runs fall due at different steps, since
-every run then computes every update: BENCHMARKS.md).
+every run then computes every update: BENCHMARKS.md). A vmapped update computes the loss's optional
+parts (the quantile tolerances' sorts, the branch priors) only where some run asks for them: their
+gates are taken over all runs outside the vmap (``StateLearning.gates``), since a per-run ``lax.cond``
+under a vmap computes both branches.
 
 ``"coalesce"`` makes the due runs' updates coincide without changing what any run computes, only
 when (in lockstep time). A run that falls due (at the end of one of its steps) waits: on the
