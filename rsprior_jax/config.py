@@ -94,7 +94,7 @@ class TrainConfig:
     (the release rule is in ``rsprior_jax.train``). 'coalesce' changes when a run's update happens, not what it
     computes: with ``coalesce_group=0`` a run's results are those of 'vmap' bit for bit; with G > 0, and 'vmap'
     against 'map', they agree within the float reassociation of the update. 'map' is faster than 'vmap' on both
-    the CPU and the H100, and than 'coalesce' on an H200 (BENCHMARKS.md).
+    the CPU and the H100, and than 'coalesce' (G = 0 on an H200, G = 0 and 8 on an H100; BENCHMARKS.md).
     """
     coalesce_wait_steps: int = 50
     """'coalesce' mode: the most lockstep steps a due run waits for the others before the waiting runs update (0: no
