@@ -32,6 +32,7 @@ from rsprior_jax import config as C  # noqa: E402
 from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, versions  # noqa: E402
 from rsprior_jax.networks import CONV_IMPLS  # noqa: E402
 from rsprior_jax.rundir import atomic_write  # noqa: E402
+from rsprior_jax.state_learning import vmap_over_runs  # noqa: E402
 from rsprior_jax.train import init_args, make_train  # noqa: E402
 
 
@@ -58,7 +59,7 @@ def bench(runs: int, steps: int, conv: str, repeats: int) -> dict:
     state = tr.init(*init_args(cfg, C.hypers(), 0))
     args = (state.s_params, state.s_opt, _random_replay(state.replay, cfg.buffer_capacity), state.key, state.hypers)
     gate = tr.state_update_gates(state.hypers)
-    fns = {"unbatched_gates": lambda *a: jax.vmap(tr.state_update, in_axes=(0, 0, 0, 0, 0, None))(*a, gate),
+    fns = {"unbatched_gates": vmap_over_runs(tr.state_update, tr.state_update_gates),
            "batched_gates": jax.vmap(tr.state_update)}
     res, compiled, outs = {"gates": {k: bool(v) for k, v in gate.items()}}, {}, {}
     for name, fn in fns.items():

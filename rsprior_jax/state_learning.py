@@ -135,8 +135,7 @@ def make_state_learning(
     def update_steps(params, opt, replay, key, hypers, gate=None):
         """E gradient steps of the loss, each on a fresh replay minibatch
         -> (params, opt, last step's terms, mask fractions averaged over the steps). `gate`: as in
-        ``loss_and_fractions``; a vmap over runs passes the runs' ``gates`` unbatched."""
-        gate = gates(hypers) if gate is None else gate
+        ``loss_and_fractions``; a vmap over runs passes the runs' ``gates`` unbatched (``vmap_over_runs``)."""
 
         def one(carry, k):
             p, o = carry
@@ -160,3 +159,9 @@ def make_state_learning(
         )
 
     return StateLearning(sample_batch, loss_and_fractions, loss, update_steps, gates)
+
+
+def vmap_over_runs(fn: Callable, gates: Callable) -> Callable:
+    """`fn(s_params, s_opt, replay, key, hypers, gate)` of one run -> the same of R runs (leading axis [R] on
+    every argument), vmapped, with the gate of all R runs' hypers (``StateLearning.gates``) passed unbatched."""
+    return lambda *args: jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, None))(*args, gates(args[4]))

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 
 from rsprior_jax.config import TrainConfig
 from rsprior_jax.schedule import coalesce_release, may_update, steps_to_due
-from rsprior_jax.state_learning import StateLearning
+from rsprior_jax.state_learning import StateLearning, vmap_over_runs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,8 +93,8 @@ def make_state_updates(
                 new_params, s_opt, terms, fractions, keys = grouped_steps(steps, runs, due, group, learning.gates)
             else:  # the gradient steps: one wide program instead of R narrow ones, its loss's parts gated on where
                 # any run needs them (unbatched gates: see ``StateLearning.gates``)
-                new_params, s_opt, terms, fractions, keys = jax.vmap(steps, in_axes=(0, 0, 0, 0, 0, None))(
-                    runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers, learning.gates(runs.hypers)
+                new_params, s_opt, terms, fractions, keys = vmap_over_runs(steps, learning.gates)(
+                    runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers
                 )
                 keep = lambda new, old: jax.tree_util.tree_map(
                     lambda a, b: jnp.where(due.reshape(-1, *[1] * (a.ndim - 1)), a, b), new, old
@@ -187,8 +187,7 @@ def grouped_steps(steps, runs, due, group: int, gates):
     def one_group(g, acc):
         idx = jax.lax.dynamic_slice(idx_all, (g * group,), (group,))
         take = lambda a: a[jnp.minimum(idx, n_runs - 1)]  # a pad slot computes the last run's copy, then is dropped
-        group_inputs = jax.tree_util.tree_map(take, inputs)
-        out = jax.vmap(steps, in_axes=(0, 0, 0, 0, 0, None))(*group_inputs, gates(group_inputs[-1]))
+        out = vmap_over_runs(steps, gates)(*jax.tree_util.tree_map(take, inputs))
         return jax.tree_util.tree_map(lambda a, v: a.at[idx].set(v, mode="drop"), acc, out)
 
     return jax.lax.fori_loop(0, -(-jnp.sum(due) // group), one_group, init)

@@ -13,6 +13,7 @@ from rsprior_jax import config as C
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
 from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, note, timed_call
 from rsprior_jax.schedule import chunk_limit
+from rsprior_jax.state_learning import vmap_over_runs
 from rsprior_jax.train import init_args, make_train
 
 
@@ -60,11 +61,10 @@ def _event_parts(config, seed: int, repeats: int) -> dict:
     first = jax.tree_util.tree_map(lambda x: x[0], args)
     one = trainer.state_update
     res = {"chunks_before": chunks, "first_update_reached": first_update(runs)}
-    gate = trainer.state_update_gates(runs.hypers)  # unbatched: the loss's optional parts any run needs
     # "at_once" as the trainer's vmapped updates compute it; "at_once_batched_gates" as they did before the gates
     # were unbatched (each run's own gates under the vmap: both sides of each gated part computed for every run).
     parts = [("one_run", one, first), ("in_turn", lambda *a: jax.lax.map(lambda t: one(*t), a), args),
-             ("at_once", lambda *a: jax.vmap(one, in_axes=(0, 0, 0, 0, 0, None))(*a, gate), args),
+             ("at_once", vmap_over_runs(one, trainer.state_update_gates), args),
              ("at_once_batched_gates", jax.vmap(one), args)]
     if config.cache_features:
         parts.append(("refresh", trainer.refresh_features, (first[0], first[2])))
