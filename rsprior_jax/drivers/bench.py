@@ -307,7 +307,9 @@ def _table(report) -> str:
                         f"(passes of {su['refresh_batch_size']})" if "refresh" in su else "")
                      + f"; {su['num_runs']} runs in turn {su['in_turn']['median_s']:.3f} s, "
                      f"at once {su['at_once']['median_s']:.3f} s "
-                     f"(at once / in turn {su['at_once_over_in_turn']:.2f})")
+                     f"(at once / in turn {su['at_once_over_in_turn']:.2f}"
+                     + (f"; with per-run gates {su['at_once_batched_gates']['median_s']:.3f} s"
+                        if "at_once_batched_gates" in su else "") + ")")
     if su:
         lines.append(f"{'mode':<10}{'runs':>6}{'compile s':>11}{'env-steps/s':>14}{'x map':>7}{'chunks':>8}"
                      f"{'w/ update':>11}{'s/chunk w/':>12}{'s/chunk w/o':>13}")
