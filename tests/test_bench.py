@@ -209,5 +209,25 @@ def test_state_update_without_the_event_parts(monkeypatch):
               "repeats": 1}
     table = bench._table({"device": device, "config": config, "versions": {"jax": "-", "mujoco": "-"}, "env": [],
                           "state_update": res})
-    assert "State-Net update (" not in table and re.search(r"^coalesce\s+2\s+1\.0\s+5\s+1\.00\s+3\s+1\s+0\.500\s+-$",
-                                                            table, re.MULTILINE), table
+    row = r"^coalesce\s+2\s+1\.0\s+5\s+1\.00\s+3\s+1\s+0\.500\s+-\s+-$"  # one training: no repeats to compare
+    assert "State-Net update (" not in table and re.search(row, table, re.MULTILINE), table
+    res["modes"]["coalesce"] = {**res["modes"]["coalesce"], "trainings": [training, training], "repeats_bit_identical": False}
+    table = bench._table({"device": device, "config": config, "versions": {"jax": "-", "mujoco": "-"}, "env": [],
+                          "state_update": res})
+    assert re.search(row.replace(r"-\s+-$", r"-\s+no$"), table, re.MULTILINE), table
+
+
+def test_tree_digest_tells_bit_identical_parameters_apart():
+    """The trainings' parameter digests (``repeats_bit_identical``): equal only for the same values bit for bit."""
+    import numpy as np
+
+    from rsprior_jax.drivers.bench_state_update import tree_digest
+
+    tree = {"a": np.arange(6, dtype=np.float32).reshape(2, 3), "b": (np.ones(2, np.int32),)}
+    same = {"a": np.arange(6, dtype=np.float32).reshape(2, 3), "b": (np.ones(2, np.int32),)}
+    assert tree_digest(tree) == tree_digest(same) and len(tree_digest(tree)) == 64
+    ulp = {**tree, "a": tree["a"].copy()}
+    ulp["a"][1, 2] = np.nextafter(ulp["a"][1, 2], np.float32(np.inf))  # one float one ulp apart
+    assert tree_digest(ulp) != tree_digest(tree)
+    assert tree_digest({**tree, "a": tree["a"].reshape(3, 2)}) != tree_digest(tree)  # same bytes, another shape
+    assert tree_digest({**tree, "a": tree["a"].view(np.int32)}) != tree_digest(tree)  # same bytes, another dtype

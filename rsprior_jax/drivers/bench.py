@@ -312,15 +312,17 @@ def _table(report) -> str:
                         if "at_once_batched_gates" in su else "") + ")")
     if su:
         lines.append(f"{'mode':<10}{'runs':>6}{'compile s':>11}{'env-steps/s':>14}{'x map':>7}{'chunks':>8}"
-                     f"{'w/ update':>11}{'s/chunk w/':>12}{'s/chunk w/o':>13}")
+                     f"{'w/ update':>11}{'s/chunk w/':>12}{'s/chunk w/o':>13}{'repeats equal':>15}")
         for mode, m in su.get("modes", {}).items():
             t = m["trainings"][0]
             fmt = lambda v: f"{v:.3f}" if v is not None else "-"
+            same = {True: "yes", False: "no"}.get(m.get("repeats_bit_identical"), "-")
+            same = same if len(m["trainings"]) > 1 else "-"  # one training: nothing to compare
             lines.append(f"{mode:<10}{m['num_runs']:>6}{m['compile_s']:>11.1f}"
                          f"{m['amortised_env_steps_per_s']['median']:>14,.0f}"
                          + (f"{m['speedup_vs_map']:>7.2f}" if "speedup_vs_map" in m else f"{'-':>7}")
                          + f"{t['chunks']:>8}{t['chunks_with_update']:>11}{fmt(t['chunk_with_update_median_s']):>12}"
-                         f"{fmt(t['chunk_without_update_median_s']):>13}")
+                         f"{fmt(t['chunk_without_update_median_s']):>13}{same:>15}")
     pr = report.get("profile")
     if pr:
         for kind in ("without_update", "with_update"):

@@ -3,6 +3,7 @@ event timed apart, then the same short training under each ``state_update_mode``
 
 from __future__ import annotations
 
+import hashlib
 import statistics
 import time
 
@@ -15,6 +16,18 @@ from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, note, timed_ca
 from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.state_learning import vmap_over_runs
 from rsprior_jax.train import init_args, make_train
+
+
+def tree_digest(tree) -> str:
+    """SHA-256 of a pytree's leaves (their shapes, dtypes and bytes, in flattening order): equal digests, bit for
+    bit the same values. The trainings' digests of the learned parameters tell whether repeats of one seed computed
+    the same run (the GPU's reductions need not be deterministic)."""
+    h = hashlib.sha256()
+    for leaf in jax.tree_util.tree_leaves(tree):
+        a = np.ascontiguousarray(np.asarray(leaf))
+        h.update(f"{a.shape}{a.dtype}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def check_state_update(config):
@@ -120,7 +133,8 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
                 "chunk_without_update_median_s": statistics.median(without) if without else None,
                 "episodes": np.asarray(runs.episodes).tolist(),
                 "state_updates": np.asarray(runs.state_updates).tolist(),
-                "run_env_steps": np.asarray(runs.env_steps).tolist()})
+                "run_env_steps": np.asarray(runs.env_steps).tolist(),
+                "params_sha256": tree_digest((runs.s_params, runs.q_params))})
             note(f"state_update: {mode}: training {repeat + 1}/{repeats}, {len(chunks)} chunks in {total:.1f} s")
         rates = [t["amortised_env_steps_per_s"] for t in trainings]
         out[mode] = {"state_update_mode": mode, "num_runs": cfg.num_seeds, "num_envs": cfg.num_envs,
@@ -130,6 +144,7 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
                      "compile_s": compile_s, "warmup_chunks": warmup_chunks,
                      "amortised_env_steps_per_s": {"median": statistics.median(rates), "min": min(rates),
                                                    "max": max(rates)},
+                     "repeats_bit_identical": len({t["params_sha256"] for t in trainings}) == 1,
                      "trainings": trainings}
         if on_mode:
             on_mode(dict(out))
