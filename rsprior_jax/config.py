@@ -85,7 +85,7 @@ class TrainConfig:
     """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv), 'patches' (patches @ kernel, the patches
     taken by a patch convolution) or 'slices' (the same patches taken by strided slices, exact copies with a cheap
     backward pass): the same parameters and result; the last two are a batched matmul under vmap over runs. Acting
-    and the cached-state refresh use nn.Conv.
+    and the cached-state refresh use nn.Conv. On the GPU 'slices' trains a seed to the same bits twice, 'lax' not.
     """
     state_update_mode: str = "map"
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due
@@ -93,8 +93,8 @@ class TrainConfig:
     are due too or it has waited ``coalesce_wait_steps``, then all waiting runs update in one vmapped program
     (the release rule is in ``rsprior_jax.train``). 'coalesce' changes when a run's update happens, not what it
     computes: with ``coalesce_group=0`` a run's results are those of 'vmap' bit for bit; with G > 0, and 'vmap'
-    against 'map', they agree within the float reassociation of the update. 'map' is faster than 'vmap' on both
-    the CPU and the H100, and than 'coalesce' (G = 0 on an H200, G = 0 and 8 on an H100; BENCHMARKS.md).
+    against 'map', they agree within the float reassociation of the update. 'map' is faster than 'vmap' (CPU, H100);
+    'coalesce' with G = 4 and 'slices' ran at 0.92x 'map' with 10 runs, 1.36x with 48, on an H100 (BENCHMARKS.md).
     """
     coalesce_wait_steps: int = 50
     """'coalesce' mode: the most lockstep steps a due run waits for the others before the waiting runs update (0: no
