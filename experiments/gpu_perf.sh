@@ -21,7 +21,9 @@
 #   7. the compile of the default training chunk (10 runs), cold (each process its own empty compile cache),
 #      under each XLA_FLAGS variant of AUTOTUNE (default: XLA's own autotuning, then none,
 #      --xla_gpu_autotune_level=0), 60 episodes each (so its steady rate shows what the variant costs at run
-#      time; the first State-Net update comes later, at episode 100).
+#      time; the first State-Net update comes later, at episode 100);
+#   8. the camera convolutions' patch layouts under vmap over RUNS runs (default "24"), channel-major (the
+#      package's `slices`) against offset-major, side by side (experiments/patch_layout_bench.py).
 # Every bench writes its JSON after each measurement, so a step stopped at its limit keeps what it measured.
 # Results archived as $OUT/perf.tgz.
 set -u
@@ -63,6 +65,10 @@ for s in ${STEPS:-1 4}; do
             "${BENCH[@]}" --sections train --episodes 60 --json "$OUT/bench_compile_$i.json" < /dev/null)
          rm -rf "$cache"
        done <<< "${AUTOTUNE:-$(printf '%s\n' '' '--xla_gpu_autotune_level=0')}" ;;
-    *) echo "unknown step $s (steps: 1-7)" >&2; exit 2 ;;
+    8) for r in ${RUNS:-24}; do
+         step "patch_layout_$r" "${LIMIT_LAYOUT:-90}" python "$HERE/patch_layout_bench.py" --runs "$r" \
+           --out "$OUT/patch_layout_$r.json"
+       done ;;
+    *) echo "unknown step $s (steps: 1-8)" >&2; exit 2 ;;
   esac
 done

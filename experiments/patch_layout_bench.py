@@ -1,0 +1,123 @@
+"""The camera convolutions of the State-Net update under vmap over runs: the `slices` patches as the package lays
+them out (channel-major, ``[..., C, window]``, the patch convolution's order) against the window offsets outside the
+channels (``[..., window, C]``, the kernel's own ``[*window, C, F]`` order), side by side.
+
+Why: on one H100 (2026-12-22, BENCHMARKS.md, the section on group sizes) the 24-wide update's first-layer patches,
+a concatenate whose minor axis is the 25 window offsets, took 4.6 s of an 8.7 s release. With the offsets outside
+the channels each offset writes runs of C contiguous values instead of single ones. Both layouts multiply the same
+patches by the same kernel, in another order of the sum (so not bit for bit the same numbers).
+
+What is timed: for R runs with their own kernels (a ``vmap``), the gradient of a loss of both camera layers (conv1
+5x5/2 from 3 to 16 channels, tanh, conv2 3x3/2 from 16 to 32) on a batch of B images of 24x32, compiled, two
+warm-ups, then ``--repeats`` timed calls alternating between the layouts; also how far each layout's output is
+from ``lax.conv_general_dilated`` (the reference both should match). Any device: the JSON names it.
+
+    python experiments/patch_layout_bench.py --runs 24 --batch 256 --out patch_layout.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import itertools
+import json
+import os
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from rsprior_jax.networks import strided_patches  # noqa: E402
+
+LAYERS = (((5, 5), (2, 2), 3, 16), ((3, 3), (2, 2), 16, 32))  # (window, strides, in, out): the camera branch's
+
+
+def offset_major_patches(x, window, strides, padding="SAME"):
+    """``strided_patches``' values, the window offsets outside the channels: [..., prod(window) * C]."""
+    spatial = x.shape[1:-1]
+    pads = jax.lax.padtype_to_pads(spatial, window, strides, padding)
+    x = jnp.pad(x, [(0, 0), *pads, (0, 0)])
+    out = [(n + lo + hi - k) // s + 1 for n, (lo, hi), k, s in zip(spatial, pads, window, strides)]
+    pieces = []
+    for offset in itertools.product(*(range(k) for k in window)):
+        limit = (x.shape[0], *[o + (m - 1) * s + 1 for o, m, s in zip(offset, out, strides)], x.shape[-1])
+        pieces.append(jax.lax.slice(x, (0, *offset, 0), limit, (1, *strides, 1)))
+    patches = jnp.stack(pieces, -2)  # [B, *out, prod(window), C]
+    return patches.reshape(*patches.shape[:-2], -1)
+
+
+def conv(layout, x, kernel, window, strides):
+    features = kernel.shape[-1]
+    if layout == "channel_major":  # the package's PatchConv(extract="slices")
+        return strided_patches(x, window, strides, "SAME") @ jnp.moveaxis(kernel, -2, 0).reshape(-1, features)
+    if layout == "offset_major":
+        return offset_major_patches(x, window, strides) @ kernel.reshape(-1, features)
+    dims = ("NHWC", "HWIO", "NHWC")
+    return jax.lax.conv_general_dilated(x, kernel, strides, "SAME", dimension_numbers=dims)
+
+
+def camera(layout, kernels, images):
+    h = images
+    for (window, strides, _, _), k in zip(LAYERS, kernels):
+        h = jnp.tanh(conv(layout, h, k, window, strides))
+    return h
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--runs", type=int, default=24)
+    p.add_argument("--batch", type=int, default=256, help="images per run (the State-Net batch)")
+    p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--out", default=None, help="JSON file")
+    args = p.parse_args(argv)
+    if min(args.runs, args.batch, args.repeats) < 1:
+        raise SystemExit("error: --runs, --batch and --repeats must be at least 1")
+    keys = jax.random.split(jax.random.PRNGKey(0), 1 + len(LAYERS))
+    images = jax.random.uniform(keys[0], (args.runs, args.batch, 24, 32, 3))
+    kernels = tuple(0.1 * jax.random.normal(k, (args.runs, *w, c_in, c_out))
+                    for k, (w, _, c_in, c_out) in zip(keys[1:], LAYERS))
+    layouts = ("channel_major", "offset_major")
+    grads, outputs, compile_s = {}, {}, {}
+    for layout in layouts:
+        loss = lambda ks, x, layout=layout: jnp.sum(camera(layout, ks, x) ** 2)
+        t0 = time.perf_counter()
+        grads[layout] = jax.jit(jax.vmap(jax.grad(loss))).lower(kernels, images).compile()
+        compile_s[layout] = time.perf_counter() - t0
+        outputs[layout] = np.asarray(jax.jit(jax.vmap(lambda ks, x, layout=layout: camera(layout, ks, x)))(
+            kernels, images))
+    reference = np.asarray(jax.jit(jax.vmap(lambda ks, x: camera("lax", ks, x)))(kernels, images))
+    for layout in layouts:
+        for _ in range(2):
+            jax.block_until_ready(grads[layout](kernels, images))
+    times = {layout: [] for layout in layouts}
+    for _ in range(args.repeats):
+        for layout in layouts:
+            t0 = time.perf_counter()
+            jax.block_until_ready(grads[layout](kernels, images))
+            times[layout].append(time.perf_counter() - t0)
+    med = {layout: statistics.median(t) for layout, t in times.items()}
+    dev = jax.devices()[0]
+    res = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+           "device": {"platform": dev.platform, "device_kind": dev.device_kind}, "jax": jax.__version__,
+           "runs": args.runs, "batch": args.batch, "repeats": args.repeats, "warmups": 2,
+           "layouts": {layout: {"compile_s": compile_s[layout], "median_s": med[layout], "times_s": times[layout],
+                                "max_abs_diff_vs_lax": float(np.max(np.abs(outputs[layout] - reference)))}
+                       for layout in layouts},
+           "offset_over_channel_speedup": med["channel_major"] / med["offset_major"]}
+    for layout in layouts:
+        r = res["layouts"][layout]
+        print(f"{layout:<14} compile {r['compile_s']:6.1f} s  median {1e3 * r['median_s']:9.2f} ms  "
+              f"max |diff| vs lax {r['max_abs_diff_vs_lax']:.2e}")
+    print(f"offset-major / channel-major speed-up: {res['offset_over_channel_speedup']:.2f}x "
+          f"({dev.device_kind}, {args.runs} runs x {args.batch} images)")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(res, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
