@@ -211,7 +211,8 @@ def test_state_update_without_the_event_parts(monkeypatch):
                           "state_update": res})
     row = r"^coalesce\s+2\s+1\.0\s+5\s+1\.00\s+3\s+1\s+0\.500\s+-\s+-$"  # one training: no repeats to compare
     assert "State-Net update (" not in table and re.search(row, table, re.MULTILINE), table
-    res["modes"]["coalesce"] = {**res["modes"]["coalesce"], "trainings": [training, training], "repeats_bit_identical": False}
+    twice = {"trainings": [training, training], "repeats_bit_identical": False}  # two repeats that differ
+    res["modes"]["coalesce"] = {**res["modes"]["coalesce"], **twice}
     table = bench._table({"device": device, "config": config, "versions": {"jax": "-", "mujoco": "-"}, "env": [],
                           "state_update": res})
     assert re.search(row.replace(r"-\s+-$", r"-\s+no$"), table, re.MULTILINE), table

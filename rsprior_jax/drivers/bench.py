@@ -38,8 +38,9 @@ State-Net updates of the preset's schedule) runs under each of ``state_update_mo
 each chunk compiled ahead of time (timed), two warm-up chunks, then the training timed up to
 ``min(--repeats, 3)`` times (median); reported per mode are the amortised env-steps/s (env steps the
 runs took, a waiting run's steps not counted, over the chunks' wall time), the lockstep steps, the
-update events (chunks with a State-Net update, their median time and that of the chunks without) and
-each run's episode count and State-Net updates.
+update events (chunks with a State-Net update, their median time and that of the chunks without),
+each run's episode count and State-Net updates, and a digest of the learned parameters per training
+(``repeats_bit_identical``: the repeats of one seed computed the same run bit for bit).
 
 Profile (``--sections profile``, not in the default sections): after two warm-up chunks the preset's
 training chunks (up to the preset's own episode budget, whatever ``--episodes``) are traced one by one
@@ -316,8 +317,7 @@ def _table(report) -> str:
         for mode, m in su.get("modes", {}).items():
             t = m["trainings"][0]
             fmt = lambda v: f"{v:.3f}" if v is not None else "-"
-            same = {True: "yes", False: "no"}.get(m.get("repeats_bit_identical"), "-")
-            same = same if len(m["trainings"]) > 1 else "-"  # one training: nothing to compare
+            same = {True: "yes", False: "no"}.get(m.get("repeats_bit_identical"), "-") if m["trainings"][1:] else "-"
             lines.append(f"{mode:<10}{m['num_runs']:>6}{m['compile_s']:>11.1f}"
                          f"{m['amortised_env_steps_per_s']['median']:>14,.0f}"
                          + (f"{m['speedup_vs_map']:>7.2f}" if "speedup_vs_map" in m else f"{'-':>7}")
