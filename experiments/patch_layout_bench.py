@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import itertools
 import json
 import os
 import statistics
@@ -36,26 +35,12 @@ from rsprior_jax.networks import strided_patches  # noqa: E402
 LAYERS = (((5, 5), (2, 2), 3, 16), ((3, 3), (2, 2), 16, 32))  # (window, strides, in, out): the camera branch's
 
 
-def offset_major_patches(x, window, strides, padding="SAME"):
-    """``strided_patches``' values, the window offsets outside the channels: [..., prod(window) * C]."""
-    spatial = x.shape[1:-1]
-    pads = jax.lax.padtype_to_pads(spatial, window, strides, padding)
-    x = jnp.pad(x, [(0, 0), *pads, (0, 0)])
-    out = [(n + lo + hi - k) // s + 1 for n, (lo, hi), k, s in zip(spatial, pads, window, strides)]
-    pieces = []
-    for offset in itertools.product(*(range(k) for k in window)):
-        limit = (x.shape[0], *[o + (m - 1) * s + 1 for o, m, s in zip(offset, out, strides)], x.shape[-1])
-        pieces.append(jax.lax.slice(x, (0, *offset, 0), limit, (1, *strides, 1)))
-    patches = jnp.stack(pieces, -2)  # [B, *out, prod(window), C]
-    return patches.reshape(*patches.shape[:-2], -1)
-
-
 def conv(layout, x, kernel, window, strides):
     features = kernel.shape[-1]
     if layout == "channel_major":  # the package's PatchConv(extract="slices")
         return strided_patches(x, window, strides, "SAME") @ jnp.moveaxis(kernel, -2, 0).reshape(-1, features)
     if layout == "offset_major":
-        return offset_major_patches(x, window, strides) @ kernel.reshape(-1, features)
+        return strided_patches(x, window, strides, "SAME", offsets_minor=False) @ kernel.reshape(-1, features)
     dims = ("NHWC", "HWIO", "NHWC")
     return jax.lax.conv_general_dilated(x, kernel, strides, "SAME", dimension_numbers=dims)
 

@@ -72,6 +72,11 @@ def test_strided_patches_are_the_patch_convolutions(shape, window, strides, padd
         x, window, strides, padding, dimension_numbers=dims, precision=jax.lax.Precision.HIGHEST
     )
     np.testing.assert_array_equal(strided_patches(x, window, strides, padding), want)
+    # offset-major: the same values, each patch's [C, prod(window)] block transposed
+    other = np.asarray(strided_patches(x, window, strides, padding, offsets_minor=False))
+    c, k = shape[-1], int(np.prod(window))
+    swapped = np.swapaxes(np.asarray(want).reshape(*want.shape[:-1], c, k), -1, -2).reshape(want.shape)
+    np.testing.assert_array_equal(other, swapped)
 
 
 def test_slices_give_the_patch_convolutions_states_bit_for_bit():
