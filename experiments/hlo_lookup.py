@@ -73,11 +73,10 @@ def lookup(text: str, names) -> dict:
             comp = parent
         return path[::-1]
 
+    underscored = {k.replace(".", "_"): k for k in defined}  # a trace may write '.' as '_'
     out = {}
     for name in names:
-        key = name if name in defined else name.replace("_", ".")  # a trace may write '.' as '_'
-        key = key if key in defined else next((k for k in defined if k.replace(".", "_") == name.replace(".", "_")),
-                                              None)
+        key = name if name in defined else underscored.get(name.replace(".", "_"))
         if key is None:
             out[name] = {"found": False}
             continue
