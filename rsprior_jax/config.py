@@ -85,7 +85,7 @@ class TrainConfig:
     """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv), 'patches' (patches @ kernel, the patches
     taken by a patch convolution) or 'slices' (the same patches taken by strided slices, exact copies with a cheap
     backward pass): the same parameters and result; the last two are a batched matmul under vmap over runs. Acting
-    and the cached-state refresh use nn.Conv. On the GPU (an H100) 'slices' trained a seed to the same bits twice, 'lax' not.
+    and the cached-state refresh use nn.Conv. On an H100 'slices' trained a seed to the same bits twice, 'lax' not.
     """
     state_update_mode: str = "map"
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due
