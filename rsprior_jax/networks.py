@@ -68,8 +68,9 @@ class PatchConv(nn.Module):
         if padding == "CIRCULAR":  # as nn.Conv: wrap-pad ((k - 1) // 2, k // 2), then VALID
             x = jnp.pad(x, [(0, 0), *[((k - 1) // 2, k // 2) for k in window], (0, 0)], mode="wrap")
             padding = "VALID"
-        if self.extract == "slices":
-            patches = strided_patches(x, window, tuple(self.strides), padding)
+        if self.extract == "slices":  # offset-major, the kernel's own order: faster to write than channel-major
+            patches = strided_patches(x, window, tuple(self.strides), padding, offsets_minor=False)
+            return patches @ kernel.reshape(-1, self.features) + bias
         else:
             spatial = "DHW"[-len(window) :]
             dims = (f"N{spatial}C", f"OI{spatial}", f"N{spatial}C")

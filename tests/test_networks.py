@@ -79,12 +79,15 @@ def test_strided_patches_are_the_patch_convolutions(shape, window, strides, padd
     np.testing.assert_array_equal(other, swapped)
 
 
-def test_slices_give_the_patch_convolutions_states_bit_for_bit():
-    """"slices" only changes how the patches are taken, so the forward pass is the same program's numbers."""
+def test_slices_sum_the_patch_convolutions_products_in_another_order():
+    """"slices" lays its patches out offset-major and multiplies them by the kernel in its own order: the products
+    of "patches", summed in another order, so the states agree to float32 rounding (not necessarily bit for bit)."""
     camera, lidar = _inputs()
     patch_net, slice_net = (StateNet(5, "camera+lidar", 16, conv_impl=i) for i in ("patches", "slices"))
     params = patch_net.init(jax.random.PRNGKey(4), camera, lidar)
-    np.testing.assert_array_equal(slice_net.apply(params, camera, lidar), patch_net.apply(params, camera, lidar))
+    got, want = slice_net.apply(params, camera, lidar), patch_net.apply(params, camera, lidar)
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+    assert jnp.all(jnp.isfinite(got))
 
 
 def test_unknown_conv_impl_is_refused():
