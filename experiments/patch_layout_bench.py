@@ -10,7 +10,9 @@ patches by the same kernel, in another order of the sum (so not bit for bit the 
 What is timed: for R runs with their own kernels (a ``vmap``), the gradient of a loss of both camera layers (conv1
 5x5/2 from 3 to 16 channels, tanh, conv2 3x3/2 from 16 to 32) on a batch of B images of 24x32, compiled, two
 warm-ups, then ``--repeats`` timed calls alternating between the layouts; also how far each layout's output is
-from ``lax.conv_general_dilated`` (the reference both should match). Any device: the JSON names it.
+from ``lax.conv_general_dilated`` (the reference both should match). Then the State-Net's pair of batches (obs and
+next_obs, B images each, as in its loss): both through the camera in two passes (the package's) or in one pass of
+2B images, for each layout, timed alike (``pairs``). Any device: the JSON names it.
 
     python experiments/patch_layout_bench.py --runs 24 --batch 256 --out patch_layout.json
 """
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import json
 import os
 import statistics
@@ -50,6 +53,36 @@ def camera(layout, kernels, images):
     for (window, strides, _, _), k in zip(LAYERS, kernels):
         h = jnp.tanh(conv(layout, h, k, window, strides))
     return h
+
+
+def pair_times(layouts, kernels, obs, next_obs, repeats):
+    """{f"{layout}_{split|joint}": compile_s, median_s, times_s} of the gradient of a loss of both batches' camera
+    features, the two batches through the camera one after the other (split) or concatenated (joint)."""
+
+    def loss(layout, joint, ks, a, b):
+        if joint:
+            h = camera(layout, ks, jnp.concatenate([a, b]))
+            return jnp.sum(h[: a.shape[0]] * h[a.shape[0] :])
+        return jnp.sum(camera(layout, ks, a) * camera(layout, ks, b))
+
+    fns, out = {}, {}
+    for layout in layouts:
+        for joint in (False, True):
+            name = f"{layout}_{'joint' if joint else 'split'}"
+            t0 = time.perf_counter()
+            fns[name] = jax.jit(jax.vmap(jax.grad(functools.partial(loss, layout, joint)))).lower(
+                kernels, obs, next_obs).compile()
+            out[name] = {"compile_s": time.perf_counter() - t0, "times_s": []}
+            for _ in range(2):
+                jax.block_until_ready(fns[name](kernels, obs, next_obs))
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(kernels, obs, next_obs))
+            out[name]["times_s"].append(time.perf_counter() - t0)
+    for r in out.values():
+        r["median_s"] = statistics.median(r["times_s"])
+    return out
 
 
 def main(argv=None):
@@ -85,6 +118,7 @@ def main(argv=None):
             jax.block_until_ready(grads[layout](kernels, images))
             times[layout].append(time.perf_counter() - t0)
     med = {layout: statistics.median(t) for layout, t in times.items()}
+    pairs = pair_times(layouts, kernels, images, jax.random.uniform(keys[0], images.shape, minval=-1.0), args.repeats)
     dev = jax.devices()[0]
     res = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
            "device": {"platform": dev.platform, "device_kind": dev.device_kind}, "jax": jax.__version__,
@@ -92,13 +126,19 @@ def main(argv=None):
            "layouts": {layout: {"compile_s": compile_s[layout], "median_s": med[layout], "times_s": times[layout],
                                 "max_abs_diff_vs_lax": float(np.max(np.abs(outputs[layout] - reference)))}
                        for layout in layouts},
-           "offset_over_channel_speedup": med["channel_major"] / med["offset_major"]}
+           "offset_over_channel_speedup": med["channel_major"] / med["offset_major"],
+           "pairs": pairs,
+           "joint_over_split_speedup": {
+               k: pairs[f"{k}_split"]["median_s"] / pairs[f"{k}_joint"]["median_s"] for k in layouts}}
     for layout in layouts:
         r = res["layouts"][layout]
         print(f"{layout:<14} compile {r['compile_s']:6.1f} s  median {1e3 * r['median_s']:9.2f} ms  "
               f"max |diff| vs lax {r['max_abs_diff_vs_lax']:.2e}")
     print(f"offset-major / channel-major speed-up: {res['offset_over_channel_speedup']:.2f}x "
           f"({dev.device_kind}, {args.runs} runs x {args.batch} images)")
+    for layout in layouts:
+        print(f"{layout:<14} obs + next_obs: two passes {1e3 * pairs[f'{layout}_split']['median_s']:9.2f} ms, one pass "
+              f"{1e3 * pairs[f'{layout}_joint']['median_s']:9.2f} ms ({res['joint_over_split_speedup'][layout]:.2f}x)")
     if args.out:
         with open(args.out, "w") as f:
             json.dump(res, f, indent=1)
