@@ -232,3 +232,11 @@ def test_tree_digest_tells_bit_identical_parameters_apart():
     assert tree_digest(ulp) != tree_digest(tree)
     assert tree_digest({**tree, "a": tree["a"].reshape(3, 2)}) != tree_digest(tree)  # same bytes, another shape
     assert tree_digest({**tree, "a": tree["a"].view(np.int32)}) != tree_digest(tree)  # same bytes, another dtype
+
+
+def test_one_training_has_no_repeats_to_compare():
+    from rsprior_jax.drivers.bench_state_update import repeats_bit_identical
+
+    assert repeats_bit_identical([{"params_sha256": "a"}]) is None
+    assert repeats_bit_identical([{"params_sha256": "a"}, {"params_sha256": "a"}]) is True
+    assert repeats_bit_identical([{"params_sha256": "a"}, {"params_sha256": "b"}]) is False

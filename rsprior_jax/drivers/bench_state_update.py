@@ -30,6 +30,12 @@ def tree_digest(tree) -> str:
     return h.hexdigest()
 
 
+def repeats_bit_identical(trainings) -> bool | None:
+    """Whether the trainings (repeats of one seed) learned the same parameters bit for bit; None for one training,
+    which has no repeat to compare."""
+    return len({t["params_sha256"] for t in trainings}) == 1 if len(trainings) > 1 else None
+
+
 def check_state_update(config):
     if config.representation not in C.STATE_UPDATED:
         raise ValueError(f"the state_update section needs a State-Net with its own updates "
@@ -144,7 +150,7 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
                      "compile_s": compile_s, "warmup_chunks": warmup_chunks,
                      "amortised_env_steps_per_s": {"median": statistics.median(rates), "min": min(rates),
                                                    "max": max(rates)},
-                     "repeats_bit_identical": len({t["params_sha256"] for t in trainings}) == 1,
+                     "repeats_bit_identical": repeats_bit_identical(trainings),
                      "trainings": trainings}
         if on_mode:
             on_mode(dict(out))
