@@ -81,30 +81,29 @@ class TrainConfig:
     """Observations per pass when the cached states are refreshed (the replay in ceil(N*capacity/this) sequential
     passes; more is faster and needs more memory).
     """
-    conv_impl: str = "lax"
+    conv_impl: str = "slices"
     """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv), 'patches' (patches @ kernel, the patches
     taken by a patch convolution) or 'slices' (the same patches taken by strided slices, exact copies with a cheap
-    backward pass): the same parameters and result; the last two are a batched matmul under vmap over runs. Acting
-    and the cached-state refresh use nn.Conv. On an H100 'slices' trained a seed to the same bits twice, 'lax' not.
-    """
-    state_update_mode: str = "map"
+    backward pass, laid out in the kernel's order): the same parameters, and results within float rounding; the last
+    two are a batched matmul under vmap over runs. Acting and the cached-state refresh use nn.Conv. The default since
+    2026-12-22 ('lax' before); on an H100 'slices' trained a seed to the same bits twice, 'lax' not."""
+    state_update_mode: str = "coalesce"
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due
     ones); 'coalesce': a due run waits, untouched (no env step, no DDQN update), until the other runs soon due
     are due too or it has waited ``coalesce_wait_steps``, then all waiting runs update in one vmapped program
     (the release rule is in ``rsprior_jax.train``). 'coalesce' changes when a run's update happens, not what it
     computes: with ``coalesce_group=0`` a run's results are those of 'vmap' bit for bit; with G > 0, and 'vmap'
-    against 'map', they agree within the float reassociation of the update. 'map' is faster than 'vmap' (CPU, H100);
-    'coalesce' with G = 4 and 'slices' ran at 0.92x 'map' with 10 runs, 1.36x with 48, on an H100 (BENCHMARKS.md).
-    """
+    against 'map', they agree within the float reassociation of the update. The default since 2026-12-22 ('map'
+    and 'lax' before): with G = 4 and 'slices', 1.15x those with 10 runs, 1.64x with 48, on an H100 (BENCHMARKS.md)."""
     coalesce_wait_steps: int = 50
     """'coalesce' mode: the most lockstep steps a due run waits for the others before the waiting runs update (0: no
     waiting, every due run updates at once, vmapped). A waiting run's steps are not env steps: its budget takes up
     to this many lockstep steps more per State-Net update (``schedule.chunk_limit``).
     """
-    coalesce_group: int = 0
+    coalesce_group: int = 4
     """'coalesce' mode: 0, a release computes every run's update in one vmapped program (kept by the waiting runs);
-    G > 0, only the waiting runs', gathered G at a time into a G-wide vmapped program (ceil(waiting / G) of them).
-    Other modes ignore it."""
+    G > 0, only the waiting runs', gathered G at a time into a G-wide vmapped program (ceil(waiting / G) of them;
+    min(G, runs) wide). Other modes ignore it."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
     fusion: str = "rmsnorm"
@@ -243,7 +242,7 @@ def hypers(**overrides) -> dict[str, Any]:
 
 # Config fields whose default changed: the value a stored config (run folder, sweep manifest, policy file) that
 # predates the field ran with. A field missing from such a file takes this value, not today's default.
-PREDATED_FIELDS = {"fusion": "concat"}
+PREDATED_FIELDS = {"fusion": "concat", "conv_impl": "lax", "state_update_mode": "map", "coalesce_group": 0}
 
 
 PRESETS = {
@@ -265,6 +264,7 @@ PRESETS = {
         state_batch_size=32,
         eval_episodes=4,
         conv_impl="patches",  # faster State-Net updates on the CPU (BENCHMARKS.md)
+        state_update_mode="map",  # the default's until 2026-12-22, which the CPU tests' reference runs were made with
         env_overrides=(("n_beams", 40), ("max_steps", 60)),
         probe_size=256,
     ),  # a smaller probe set: quicker to explore and to score on this CPU

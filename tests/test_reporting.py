@@ -57,7 +57,7 @@ def test_fusion_default_and_files_that_predate_the_field(tmp_path):
     """rmsnorm is the default (the paper preset keeps the paper's concat); a run folder, sweep manifest or
     policy file written before the field existed ran with concat, and is read as such."""
     assert C.preset("default").fusion == C.preset("tiny").fusion == "rmsnorm"
-    assert C.preset("paper").fusion == "concat" and C.PREDATED_FIELDS == {"fusion": "concat"}
+    assert C.preset("paper").fusion == "concat" and C.PREDATED_FIELDS["fusion"] == "concat"
     assert policy.PREDATED_FUSION == C.PREDATED_FIELDS["fusion"]
     old = {k: v for k, v in dataclasses.asdict(C.preset("tiny")).items() if k != "fusion"}
     (tmp_path / "config.json").write_text(json.dumps({"config": old, "hypers": {}, "seed": 3}))
@@ -148,3 +148,16 @@ def test_learning_curves_band_from_arrays(tmp_path):
     png = tmp_path / "curves.png"
     plots.learning_curves(log, n, str(png), title="synthetic")
     assert png.stat().st_size > 1000
+
+
+def test_update_defaults_and_files_that_predate_the_fields(tmp_path):
+    """The GPU default updates with 'coalesce', G = 4 and 'slices' (the tiny preset keeps 'map' and 'patches'); a
+    run folder written before those fields existed ran with nn.Conv ('lax'), per-run updates ('map') and no groups."""
+    default, tiny = C.preset("default"), C.preset("tiny")
+    assert (default.state_update_mode, default.coalesce_group, default.conv_impl) == ("coalesce", 4, "slices")
+    assert (tiny.state_update_mode, tiny.conv_impl) == ("map", "patches")
+    fields = ("conv_impl", "state_update_mode", "coalesce_group")
+    old = {k: v for k, v in dataclasses.asdict(C.preset("default")).items() if k not in fields}
+    (tmp_path / "config.json").write_text(json.dumps({"config": old, "hypers": {}, "seed": 1}))
+    config, _, _ = rundir.load_config(str(tmp_path))
+    assert (config.conv_impl, config.state_update_mode, config.coalesce_group) == ("lax", "map", 0)
