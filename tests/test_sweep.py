@@ -1,4 +1,5 @@
-"""The sweep: grid parsing, a 2x2 grid x 2 seeds sharded over 4 forced host devices, and an
+"""The sweep: grid parsing, a 2x2 grid x 2 seeds sharded over 4 forced host devices (with the GPU default's
+coalesced, grouped State-Net updates), and an
 interrupted (SIGINT mid-chunk, then a chunk limit) 2x2 grid x 1 seed sweep on one device that
 resumes to the same results per grid point as the uninterrupted one.
 
@@ -28,10 +29,14 @@ GRID = "w_causality=5,15 w_repeatability=1,15"
 OUTCOME = ("success_rate", "crash_ratio", "mean_return", "return_auc", "episodes", "diverged")
 
 
-def _args(seeds):
+# The GPU default's State-Net updates (the tiny preset's are "map" with "patches"), for the sharded sweep.
+DEFAULT_UPDATES = ("state_update_mode=coalesce", "coalesce_group=2", "conv_impl=slices")
+
+
+def _args(seeds, sets=()):
     # 16 episodes, the first State-Net update after 4: the grid points' runs part after it.
     return ["--env", "env1", "--preset", "tiny", "--grid", GRID, "--seeds", str(seeds), "--episodes", "16",
-            "--no-progress", "--set", "random_episodes=4", "state_update_every=4"]
+            "--no-progress", "--set", "random_episodes=4", "state_update_every=4", *sets]
 
 
 def _env(devices):
@@ -41,13 +46,13 @@ def _env(devices):
     return env
 
 
-def _cmd(out, *extra, seeds=2):
-    return [sys.executable, "-m", "rsprior_jax.sweep", *_args(seeds), "--out", str(out), *extra]
+def _cmd(out, *extra, seeds=2, sets=()):
+    return [sys.executable, "-m", "rsprior_jax.sweep", *_args(seeds, sets), "--out", str(out), *extra]
 
 
-def _sweep(out, *extra, devices=1, seeds=2, **kw):
-    return subprocess.run(_cmd(out, *extra, seeds=seeds), cwd=ROOT, env=_env(devices), capture_output=True, text=True,
-                          timeout=900, **kw)
+def _sweep(out, *extra, devices=1, seeds=2, sets=(), **kw):
+    return subprocess.run(_cmd(out, *extra, seeds=seeds, sets=sets), cwd=ROOT, env=_env(devices), capture_output=True,
+                          text=True, timeout=900, **kw)
 
 
 def _results(out):
@@ -95,12 +100,15 @@ def test_chunk_size_from_memory_estimate():
 
 
 def test_sharded_sweep_and_interrupted_resume_agree(tmp_path):
-    # 4 forced host devices, all 8 runs in one chunk (2 per device).
+    # 4 forced host devices, all 8 runs in one chunk (2 per device), with the GPU default's grouped, coalesced
+    # State-Net updates (each device's runs wait for each other).
     ref = tmp_path / "sharded"
-    r = _sweep(ref, "--chunk-size", "8", devices=4)
+    r = _sweep(ref, "--chunk-size", "8", devices=4, sets=DEFAULT_UPDATES)
     assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((ref / "sweep.json").read_text())["config"]["state_update_mode"] == "coalesce"
     rows = _results(ref)
     assert len(rows) == 8 and all(all(v != "" for v in row.values()) for row in rows.values())
+    assert all(int(row["state_updates"]) == 3 for row in rows.values())  # at episodes 4, 8 and 12
     for name in ("summary.md", "heatmap.png", "sweep.json"):
         assert (ref / name).is_file()
     assert "Best weights" in (ref / "summary.md").read_text()
