@@ -8,8 +8,8 @@
 #      coalesce, side by side in one process (bench --sections state_update), trainings of 160 episodes
 #      (2 updates), REPEATS timed repeats (default 2), the modes in the order of MODES (default
 #      "map,coalesce,vmap": on 2026-12-21 the H100 and the H200 both stopped after map, so coalesce, the
-#      mode built to make many runs' updates coincide, comes next); SET: more --set items (a list, e.g.
-#      "coalesce_group=8"); NO_PARTS (any non-empty value): the trainings only (not one update event's parts, ~130 s less);
+#      mode built to make many runs' updates coincide, comes next; its coalesce_group is the preset's, 4 since
+#      2026-12-22, 0 before); SET: more --set items (a list, e.g. "coalesce_group=8"); NO_PARTS (any non-empty value): the trainings only (not one update event's parts, ~130 s less);
 #   2. env stepping, raycast="boxes" vs "mjx", side by side (experiments/cpu_boxcast_bench.py);
 #   3. the training benchmark: default preset, one run alone, the sequential training baseline;
 #   4. the profile of one chunk without and one with a State-Net update (the traces stay on the device, too
