@@ -23,7 +23,8 @@
 #      --xla_gpu_autotune_level=0), 60 episodes each (so its steady rate shows what the variant costs at run
 #      time; the first State-Net update comes later, at episode 100);
 #   8. the camera convolutions' patch layouts under vmap over RUNS runs (default "24"), channel-major (the
-#      package's `slices`) against offset-major, side by side (experiments/patch_layout_bench.py).
+#      package's `slices` before 2026-12-22) against offset-major (since), side by side, then conv1 on uint8 pixels
+#      as float patches, int16 patches and a sum of shifted slices (experiments/patch_layout_bench.py).
 # Every bench writes its JSON after each measurement, so a step stopped at its limit keeps what it measured.
 # Results archived as $OUT/perf.tgz.
 set -u

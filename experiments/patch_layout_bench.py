@@ -12,7 +12,8 @@ What is timed: for R runs with their own kernels (a ``vmap``), the gradient of a
 warm-ups, then ``--repeats`` timed calls alternating between the layouts; also how far each layout's output is
 from ``lax.conv_general_dilated`` (the reference both should match). Then the State-Net's pair of batches (obs and
 next_obs, B images each, as in its loss): both through the camera in two passes (the package's) or in one pass of
-2B images, for each layout, timed alike (``pairs``). Any device: the JSON names it.
+2B images, for each layout, timed alike (``pairs``). Last, the first layer alone on uint8 pixels, as the package
+normalises them, in three forms (``first_layer``, see ``first_layer``). Any device: the JSON names it.
 
     python experiments/patch_layout_bench.py --runs 24 --batch 256 --out patch_layout.json
 """
@@ -85,6 +86,55 @@ def pair_times(layouts, kernels, obs, next_obs, repeats):
     return out
 
 
+def first_layer(variant, kernel, pixels):
+    """The camera's conv1 on uint8 `pixels` [B, 24, 32, 3] as the package normalises them (x / 255 - 0.5):
+    "offset_major" (the package's `slices`: float patches @ kernel), "centred_int16" (patches of the int16
+    2x - 255, exact in any float format of 8 or more mantissa bits, @ kernel, then / 510: a half as many bytes of
+    patches) or "shifted_sum" (the sum over the 25 window offsets of each strided slice @ that offset's [3, 16]
+    kernel: no patch array)."""
+    window, strides, _, features = LAYERS[0]
+    if variant == "centred_int16":
+        centred = 2 * pixels.astype(jnp.int16) - 255
+        patches = strided_patches(centred, window, strides, "SAME", offsets_minor=False)
+        return (patches.astype(jnp.float32) @ kernel.reshape(-1, features)) / 510.0
+    x = pixels.astype(jnp.float32) / 255.0 - 0.5
+    if variant == "offset_major":
+        return conv("offset_major", x, kernel, window, strides)
+    if variant == "shifted_sum":
+        pieces = strided_patches(x, window, strides, "SAME", offsets_minor=False)  # [B, h, w, 25 * 3]
+        pieces = pieces.reshape(*pieces.shape[:-1], -1, x.shape[-1])  # [B, h, w, 25, 3]
+        return jnp.einsum("bhwoc,ocf->bhwf", pieces, kernel.reshape(-1, x.shape[-1], features))
+    return conv("lax", x, kernel, window, strides)
+
+
+def first_layer_times(runs, batch, repeats):
+    """{variant: compile_s, median_s, times_s, max_abs_diff_vs_lax} of the kernel gradient of a loss of conv1 on
+    uint8 images, vmapped over `runs` runs with their own kernels, the variants timed alternately."""
+    k1, k2 = jax.random.split(jax.random.PRNGKey(1))
+    pixels = jax.random.randint(k1, (runs, batch, 24, 32, 3), 0, 256).astype(jnp.uint8)
+    window, _, c_in, c_out = LAYERS[0]
+    kernel = 0.1 * jax.random.normal(k2, (runs, *window, c_in, c_out))
+    reference = np.asarray(jax.jit(jax.vmap(functools.partial(first_layer, "lax")))(kernel, pixels))
+    fns, out = {}, {}
+    for variant in ("offset_major", "centred_int16", "shifted_sum"):
+        loss = lambda k, x, v=variant: jnp.sum(jnp.tanh(first_layer(v, k, x)) ** 2)
+        t0 = time.perf_counter()
+        fns[variant] = jax.jit(jax.vmap(jax.grad(loss))).lower(kernel, pixels).compile()
+        got = np.asarray(jax.jit(jax.vmap(functools.partial(first_layer, variant)))(kernel, pixels))
+        out[variant] = {"compile_s": time.perf_counter() - t0, "times_s": [],
+                        "max_abs_diff_vs_lax": float(np.max(np.abs(got - reference)))}
+        for _ in range(2):
+            jax.block_until_ready(fns[variant](kernel, pixels))
+    for _ in range(repeats):
+        for variant, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(kernel, pixels))
+            out[variant]["times_s"].append(time.perf_counter() - t0)
+    for r in out.values():
+        r["median_s"] = statistics.median(r["times_s"])
+    return out
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs", type=int, default=24)
@@ -119,6 +169,7 @@ def main(argv=None):
             times[layout].append(time.perf_counter() - t0)
     med = {layout: statistics.median(t) for layout, t in times.items()}
     pairs = pair_times(layouts, kernels, images, jax.random.uniform(keys[0], images.shape, minval=-1.0), args.repeats)
+    first = first_layer_times(args.runs, args.batch, args.repeats)
     dev = jax.devices()[0]
     res = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
            "device": {"platform": dev.platform, "device_kind": dev.device_kind}, "jax": jax.__version__,
@@ -128,6 +179,7 @@ def main(argv=None):
                        for layout in layouts},
            "offset_over_channel_speedup": med["channel_major"] / med["offset_major"],
            "pairs": pairs,
+           "first_layer": first,
            "joint_over_split_speedup": {
                k: pairs[f"{k}_split"]["median_s"] / pairs[f"{k}_joint"]["median_s"] for k in layouts}}
     for layout in layouts:
@@ -139,6 +191,9 @@ def main(argv=None):
     for layout in layouts:
         print(f"{layout:<14} obs + next_obs: two passes {1e3 * pairs[f'{layout}_split']['median_s']:9.2f} ms, one pass "
               f"{1e3 * pairs[f'{layout}_joint']['median_s']:9.2f} ms ({res['joint_over_split_speedup'][layout]:.2f}x)")
+    for variant, r in first.items():
+        print(f"conv1 on uint8 images, {variant:<14} median {1e3 * r['median_s']:9.2f} ms  "
+              f"max |diff| vs lax {r['max_abs_diff_vs_lax']:.2e}")
     if args.out:
         with open(args.out, "w") as f:
             json.dump(res, f, indent=1)
