@@ -91,7 +91,7 @@ class TrainConfig:
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due
     ones); 'coalesce': a due run waits, untouched (no env step, no DDQN update), until the other runs soon due
     are due too or it has waited ``coalesce_wait_steps``, then all waiting runs update in one vmapped program
-    (the release rule is in ``rsprior_jax.train``). 'coalesce' changes when a run's update happens, not what it
+    (the release rule is in ``rsprior_jax.schedule``). 'coalesce' changes when a run's update happens, not what it
     computes: with ``coalesce_group=0`` a run's results are those of 'vmap' bit for bit; with G > 0, and 'vmap'
     against 'map', they agree within the float reassociation of the update. The default since 2026-12-22 ('map'
     and 'lax' before): with G = 4 and 'slices', 1.15x those with 10 runs, 1.64x with 48, on an H100 (BENCHMARKS.md)."""
