@@ -94,7 +94,7 @@ class TrainConfig:
     (the release rule is in ``rsprior_jax.schedule``). 'coalesce' changes when a run's update happens, not what it
     computes: with ``coalesce_group=0`` a run's results are those of 'vmap' bit for bit; with G > 0, and 'vmap'
     against 'map', they agree within the float reassociation of the update. The default since 2026-12-22 ('map'
-    and 'lax' before): with G = 4 and 'slices', 1.15x those with 10 runs, 1.64x with 48, on an H100 (BENCHMARKS.md)."""
+    and 'lax' before): with G = 4 and 'slices', 1.15x those at 10 runs, 1.64x at 48 (one 'map' training; H100)."""
     coalesce_wait_steps: int = 50
     """'coalesce' mode: the most lockstep steps a due run waits for the others before the waiting runs update (0: no
     waiting, every due run updates at once, vmapped). A waiting run's steps are not env steps: its budget takes up
