@@ -2,7 +2,9 @@
 
 The chunk is lowered on ``jax.eval_shape`` of the trainer's init (nothing is trained) and compiled,
 once per entry of ``--runs``, in one process and without the persistent compile cache, so every
-compile is a cold one. Repeating a size (the default ``1,10,1``) shows whether the order matters.
+compile is a cold one. Repeating a size (the default ``1,10,1``) shows whether the order matters. ``--set``:
+static config fields over the preset's (e.g. the State-Net updates of before 2026-12-22,
+``state_update_mode=map conv_impl=lax``).
 
     python experiments/cpu_compile_runs.py --out results/bench_cpu_compile_runs.json
 """
@@ -24,13 +26,19 @@ def main() -> None:
     p.add_argument("--runs", type=positive_ints("--runs", "1,10,1"), default=(1, 10, 1),
                    help="comma-separated numbers of vmapped runs (default 1,10,1)")
     p.add_argument("--preset", default="default", choices=sorted(C.PRESETS), help="training preset (default default)")
+    p.add_argument("--set", nargs="*", metavar="NAME=VALUE", default=[], help="static config fields")
     p.add_argument("--out", required=True, help="JSON file, written after every size")
     args = p.parse_args()
+    try:  # a bad field or value: one sentence, before anything is compiled
+        base, _ = C.build(args.preset, set=args.set)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}")
+    fields = C.parse_pairs(args.set, "--set")
     report = {"what": f"lower and compile of the {args.preset} preset's training chunk (on jax.eval_shape of init) "
                       "per number of vmapped runs, one process, no persistent compile cache",
-              "device": jax.devices()[0].device_kind, "versions": versions(), "results": []}
+              "device": jax.devices()[0].device_kind, "versions": versions(), "set": fields, "results": []}
     for runs in args.runs:
-        config = C.preset(args.preset).replace(num_seeds=runs)
+        config = base.replace(num_seeds=runs)
         t = time.perf_counter()
         trainer = make_train(config)
         make_s = time.perf_counter() - t
