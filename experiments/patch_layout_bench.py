@@ -56,6 +56,26 @@ def camera(layout, kernels, images):
     return h
 
 
+def timed(losses, args, repeats):
+    """{name: compile_s, times_s, median_s} of each loss's gradient, vmapped over the runs: compiled, warmed up twice,
+    then `repeats` timed calls, the losses alternating."""
+    fns, out = {}, {}
+    for name, loss in losses.items():
+        t0 = time.perf_counter()
+        fns[name] = jax.jit(jax.vmap(jax.grad(loss))).lower(*args).compile()
+        out[name] = {"compile_s": time.perf_counter() - t0, "times_s": []}
+        for _ in range(2):
+            jax.block_until_ready(fns[name](*args))
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            out[name]["times_s"].append(time.perf_counter() - t0)
+    for r in out.values():
+        r["median_s"] = statistics.median(r["times_s"])
+    return out
+
+
 def pair_times(layouts, kernels, obs, next_obs, repeats):
     """{f"{layout}_{split|joint}": compile_s, median_s, times_s} of the gradient of a loss of both batches' camera
     features, the two batches through the camera one after the other (split) or concatenated (joint)."""
@@ -66,24 +86,9 @@ def pair_times(layouts, kernels, obs, next_obs, repeats):
             return jnp.sum(h[: a.shape[0]] * h[a.shape[0] :])
         return jnp.sum(camera(layout, ks, a) * camera(layout, ks, b))
 
-    fns, out = {}, {}
-    for layout in layouts:
-        for joint in (False, True):
-            name = f"{layout}_{'joint' if joint else 'split'}"
-            t0 = time.perf_counter()
-            fns[name] = jax.jit(jax.vmap(jax.grad(functools.partial(loss, layout, joint)))).lower(
-                kernels, obs, next_obs).compile()
-            out[name] = {"compile_s": time.perf_counter() - t0, "times_s": []}
-            for _ in range(2):
-                jax.block_until_ready(fns[name](kernels, obs, next_obs))
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn(kernels, obs, next_obs))
-            out[name]["times_s"].append(time.perf_counter() - t0)
-    for r in out.values():
-        r["median_s"] = statistics.median(r["times_s"])
-    return out
+    losses = {f"{layout}_{'joint' if joint else 'split'}": functools.partial(loss, layout, joint)
+              for layout in layouts for joint in (False, True)}
+    return timed(losses, (kernels, obs, next_obs), repeats)
 
 
 def first_layer(variant, kernel, pixels):
@@ -114,24 +119,13 @@ def first_layer_times(runs, batch, repeats):
     pixels = jax.random.randint(k1, (runs, batch, 24, 32, 3), 0, 256).astype(jnp.uint8)
     window, _, c_in, c_out = LAYERS[0]
     kernel = 0.1 * jax.random.normal(k2, (runs, *window, c_in, c_out))
+    variants = ("offset_major", "centred_int16", "shifted_sum")
+    out = timed({v: (lambda k, x, v=v: jnp.sum(jnp.tanh(first_layer(v, k, x)) ** 2)) for v in variants},
+                (kernel, pixels), repeats)
     reference = np.asarray(jax.jit(jax.vmap(functools.partial(first_layer, "lax")))(kernel, pixels))
-    fns, out = {}, {}
-    for variant in ("offset_major", "centred_int16", "shifted_sum"):
-        loss = lambda k, x, v=variant: jnp.sum(jnp.tanh(first_layer(v, k, x)) ** 2)
-        t0 = time.perf_counter()
-        fns[variant] = jax.jit(jax.vmap(jax.grad(loss))).lower(kernel, pixels).compile()
-        got = np.asarray(jax.jit(jax.vmap(functools.partial(first_layer, variant)))(kernel, pixels))
-        out[variant] = {"compile_s": time.perf_counter() - t0, "times_s": [],
-                        "max_abs_diff_vs_lax": float(np.max(np.abs(got - reference)))}
-        for _ in range(2):
-            jax.block_until_ready(fns[variant](kernel, pixels))
-    for _ in range(repeats):
-        for variant, fn in fns.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn(kernel, pixels))
-            out[variant]["times_s"].append(time.perf_counter() - t0)
-    for r in out.values():
-        r["median_s"] = statistics.median(r["times_s"])
+    for v in variants:
+        got = np.asarray(jax.jit(jax.vmap(functools.partial(first_layer, v)))(kernel, pixels))
+        out[v]["max_abs_diff_vs_lax"] = float(np.max(np.abs(got - reference)))
     return out
 
 
@@ -149,34 +143,20 @@ def main(argv=None):
     kernels = tuple(0.1 * jax.random.normal(k, (args.runs, *w, c_in, c_out))
                     for k, (w, _, c_in, c_out) in zip(keys[1:], LAYERS))
     layouts = ("channel_major", "offset_major")
-    grads, outputs, compile_s = {}, {}, {}
-    for layout in layouts:
-        loss = lambda ks, x, layout=layout: jnp.sum(camera(layout, ks, x) ** 2)
-        t0 = time.perf_counter()
-        grads[layout] = jax.jit(jax.vmap(jax.grad(loss))).lower(kernels, images).compile()
-        compile_s[layout] = time.perf_counter() - t0
-        outputs[layout] = np.asarray(jax.jit(jax.vmap(lambda ks, x, layout=layout: camera(layout, ks, x)))(
-            kernels, images))
+    timings = timed({layout: (lambda ks, x, layout=layout: jnp.sum(camera(layout, ks, x) ** 2)) for layout in layouts},
+                    (kernels, images), args.repeats)
     reference = np.asarray(jax.jit(jax.vmap(lambda ks, x: camera("lax", ks, x)))(kernels, images))
     for layout in layouts:
-        for _ in range(2):
-            jax.block_until_ready(grads[layout](kernels, images))
-    times = {layout: [] for layout in layouts}
-    for _ in range(args.repeats):
-        for layout in layouts:
-            t0 = time.perf_counter()
-            jax.block_until_ready(grads[layout](kernels, images))
-            times[layout].append(time.perf_counter() - t0)
-    med = {layout: statistics.median(t) for layout, t in times.items()}
+        got = np.asarray(jax.jit(jax.vmap(lambda ks, x, layout=layout: camera(layout, ks, x)))(kernels, images))
+        timings[layout]["max_abs_diff_vs_lax"] = float(np.max(np.abs(got - reference)))
+    med = {layout: timings[layout]["median_s"] for layout in layouts}
     pairs = pair_times(layouts, kernels, images, jax.random.uniform(keys[0], images.shape, minval=-1.0), args.repeats)
     first = first_layer_times(args.runs, args.batch, args.repeats)
     dev = jax.devices()[0]
     res = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
            "device": {"platform": dev.platform, "device_kind": dev.device_kind}, "jax": jax.__version__,
            "runs": args.runs, "batch": args.batch, "repeats": args.repeats, "warmups": 2,
-           "layouts": {layout: {"compile_s": compile_s[layout], "median_s": med[layout], "times_s": times[layout],
-                                "max_abs_diff_vs_lax": float(np.max(np.abs(outputs[layout] - reference)))}
-                       for layout in layouts},
+           "layouts": timings,
            "offset_over_channel_speedup": med["channel_major"] / med["offset_major"],
            "pairs": pairs,
            "first_layer": first,
