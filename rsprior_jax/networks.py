@@ -51,7 +51,8 @@ class PatchConv(nn.Module):
     """``nn.Conv``'s parameters (kernel [*window, in, out], bias [out]) and result, computed as
     image patches @ kernel. Under ``vmap`` over per-run weights this is a batched matmul, where
     ``nn.Conv`` becomes a grouped convolution. ``extract``: how the patches are taken, "conv"
-    (``lax.conv_general_dilated_patches``) or "slices" (``strided_patches``); the same patches."""
+    (``lax.conv_general_dilated_patches``, channel-major) or "slices" (``strided_patches``, offset-major); the same
+    values, multiplied by the kernel in each layout's order."""
 
     features: int
     kernel_size: Sequence[int]
@@ -71,13 +72,12 @@ class PatchConv(nn.Module):
         if self.extract == "slices":  # offset-major, the kernel's own order: faster to write than channel-major
             patches = strided_patches(x, window, tuple(self.strides), padding, offsets_minor=False)
             return patches @ kernel.reshape(-1, self.features) + bias
-        else:
-            spatial = "DHW"[-len(window) :]
-            dims = (f"N{spatial}C", f"OI{spatial}", f"N{spatial}C")
-            # HIGHEST: the patches are exact copies of the inputs (a TF32 extraction would round them).
-            patches = jax.lax.conv_general_dilated_patches(
-                x, window, tuple(self.strides), padding, dimension_numbers=dims, precision=jax.lax.Precision.HIGHEST
-            )
+        spatial = "DHW"[-len(window) :]
+        dims = (f"N{spatial}C", f"OI{spatial}", f"N{spatial}C")
+        # HIGHEST: the patches are exact copies of the inputs (a TF32 extraction would round them).
+        patches = jax.lax.conv_general_dilated_patches(
+            x, window, tuple(self.strides), padding, dimension_numbers=dims, precision=jax.lax.Precision.HIGHEST
+        )
         return patches @ jnp.moveaxis(kernel, -2, 0).reshape(-1, self.features) + bias  # patches: channel-major
 
 
@@ -143,7 +143,7 @@ class StateNet(nn.Module):
     lidar_max_range: float = LIDAR_MAX_RANGE
     conv_impl: str = "lax"
     """'lax' (nn.Conv), 'patches' or 'slices' (PatchConv, its patches by a patch convolution or by strided
-    slices): the same parameters and result."""
+    slices): the same parameters, and results within float rounding."""
     fusion: str = "concat"
     """How the branches' predictions enter the fuse layer: 'concat' as they are, or each normalised
     first ('layernorm', 'rmsnorm'; see ``_normalise``). The same parameters either way."""
