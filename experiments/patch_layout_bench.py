@@ -1,6 +1,7 @@
-"""The camera convolutions of the State-Net update under vmap over runs: the `slices` patches as the package lays
-them out (channel-major, ``[..., C, window]``, the patch convolution's order) against the window offsets outside the
-channels (``[..., window, C]``, the kernel's own ``[*window, C, F]`` order), side by side.
+"""The camera convolutions of the State-Net update under vmap over runs: the `slices` patches channel-major
+(``[..., C, window]``, the patch convolution's order; the package's until 2026-12-22) against the window offsets
+outside the channels (``[..., window, C]``, the kernel's own ``[*window, C, F]`` order; the package's since), side by
+side.
 
 Why: on one H100 (2026-12-22, BENCHMARKS.md, the section on group sizes) the 24-wide update's first-layer patches,
 a concatenate whose minor axis is the 25 window offsets, took 4.6 s of an 8.7 s release. With the offsets outside
@@ -34,16 +35,16 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from rsprior_jax.networks import strided_patches  # noqa: E402
+from rsprior_jax.networks import offset_slices, strided_patches  # noqa: E402
 
 LAYERS = (((5, 5), (2, 2), 3, 16), ((3, 3), (2, 2), 16, 32))  # (window, strides, in, out): the camera branch's
 
 
 def conv(layout, x, kernel, window, strides):
     features = kernel.shape[-1]
-    if layout == "channel_major":  # the package's PatchConv(extract="slices")
+    if layout == "channel_major":  # PatchConv(extract="slices") until 2026-12-22
         return strided_patches(x, window, strides, "SAME") @ jnp.moveaxis(kernel, -2, 0).reshape(-1, features)
-    if layout == "offset_major":
+    if layout == "offset_major":  # PatchConv(extract="slices") since
         return strided_patches(x, window, strides, "SAME", offsets_minor=False) @ kernel.reshape(-1, features)
     dims = ("NHWC", "HWIO", "NHWC")
     return jax.lax.conv_general_dilated(x, kernel, strides, "SAME", dimension_numbers=dims)
@@ -106,9 +107,9 @@ def first_layer(variant, kernel, pixels):
     if variant == "offset_major":
         return conv("offset_major", x, kernel, window, strides)
     if variant == "shifted_sum":
-        pieces = strided_patches(x, window, strides, "SAME", offsets_minor=False)  # [B, h, w, 25 * 3]
-        pieces = pieces.reshape(*pieces.shape[:-1], -1, x.shape[-1])  # [B, h, w, 25, 3]
-        return jnp.einsum("bhwoc,ocf->bhwf", pieces, kernel.reshape(-1, x.shape[-1], features))
+        per_offset = kernel.reshape(-1, x.shape[-1], features)  # [25, 3, 16], row-major offsets
+        pieces = offset_slices(x, window, strides, "SAME")  # 25 of [B, h, w, 3]
+        return sum(piece @ k for piece, k in zip(pieces, per_offset))
     return conv("lax", x, kernel, window, strides)
 
 

@@ -28,21 +28,28 @@ SMALL_OUT_INIT_SCALE = 1e-2
 LIDAR_MAX_RANGE = 3.5  # m
 
 
-def strided_patches(x, window, strides, padding, offsets_minor: bool = True):
-    """The image patches of ``lax.conv_general_dilated_patches`` (NHWC-like layout, "SAME" / "VALID"
-    padding, no dilation), channel-major ([..., C * prod(window)]), built from one strided slice per window
-    offset: exact copies with no arithmetic, and a backward pass that is pads and adds (the patch
-    convolution's is a convolution with a 0/1 kernel, of more multiply-adds than the layer's own).
-    ``offsets_minor=False``: the same values offset-major ([..., prod(window) * C], a kernel's own order)."""
+def offset_slices(x, window, strides, padding) -> list:
+    """One strided slice of `x` (NHWC-like, "SAME" / "VALID" padding, no dilation) per window offset, in row-major
+    offset order (the patch convolution's): slice o holds every output position's input at offset o, [B, *out, C]."""
     spatial = x.shape[1:-1]
     pads = jax.lax.padtype_to_pads(spatial, window, strides, padding)
     x = jnp.pad(x, [(0, 0), *pads, (0, 0)])
     out = [(n + lo + hi - k) // s + 1 for n, (lo, hi), k, s in zip(spatial, pads, window, strides)]
     pieces = []
-    for offset in itertools.product(*(range(k) for k in window)):  # row-major offsets, as the patch conv's
+    for offset in itertools.product(*(range(k) for k in window)):
         start = (0, *offset, 0)
         limit = (x.shape[0], *[o + (m - 1) * s + 1 for o, m, s in zip(offset, out, strides)], x.shape[-1])
         pieces.append(jax.lax.slice(x, start, limit, (1, *strides, 1)))
+    return pieces
+
+
+def strided_patches(x, window, strides, padding, offsets_minor: bool = True):
+    """The image patches of ``lax.conv_general_dilated_patches`` (NHWC-like layout, "SAME" / "VALID"
+    padding, no dilation), channel-major ([..., C * prod(window)]), built from one strided slice per window
+    offset (``offset_slices``): exact copies with no arithmetic, and a backward pass that is pads and adds (the patch
+    convolution's is a convolution with a 0/1 kernel, of more multiply-adds than the layer's own).
+    ``offsets_minor=False``: the same values offset-major ([..., prod(window) * C], a kernel's own order)."""
+    pieces = offset_slices(x, window, strides, padding)
     patches = jnp.stack(pieces, -1 if offsets_minor else -2)  # [B, *out, C, prod(window)] (or its last two swapped)
     return patches.reshape(*patches.shape[:-2], -1)
 
