@@ -317,7 +317,7 @@ def _table(report) -> str:
         for mode, m in su.get("modes", {}).items():
             t = m["trainings"][0]
             fmt = lambda v: f"{v:.3f}" if v is not None else "-"
-            same = {True: "yes", False: "no"}.get(m.get("repeats_bit_identical"), "-") if m["trainings"][1:] else "-"
+            same = {True: "yes", False: "no"}.get(m.get("repeats_bit_identical"), "-")  # None: one training
             lines.append(f"{mode:<10}{m['num_runs']:>6}{m['compile_s']:>11.1f}"
                          f"{m['amortised_env_steps_per_s']['median']:>14,.0f}"
                          + (f"{m['speedup_vs_map']:>7.2f}" if "speedup_vs_map" in m else f"{'-':>7}")
