@@ -14,7 +14,8 @@
 #   3. the training benchmark: default preset, one run alone, the sequential training baseline;
 #   4. the profile of one chunk without and one with a State-Net update (the traces stay on the device, too
 #      big to return; their kernel rankings, with the HLO instructions behind each kernel, are in the JSON;
-#      SET: --set items for the preset, e.g. "num_seeds=24 conv_impl=slices state_update_mode=coalesce");
+#      SET: --set items for the preset, e.g. "num_seeds=24 conv_impl=slices state_update_mode=coalesce"; PROFILE_TOP:
+#      kernels listed per chunk, default 15; a large number lists them all);
 #   5. env-only stepping, step_batch vs vmap(step), 4,096 and 16,384 envs;
 #   6. the training step without cached states and with per-run State-Net updates (the "before" row; a
 #      shorter budget, as only its steady rate is compared);
@@ -24,7 +25,8 @@
 #      time; the first State-Net update comes later, at episode 100);
 #   8. the camera convolutions' patch layouts under vmap over RUNS runs (default "24"), channel-major (the
 #      package's `slices` before 2026-12-22) against offset-major (since), side by side, then conv1 on uint8 pixels
-#      as float patches, int16 patches and a sum of shifted slices (experiments/patch_layout_bench.py).
+#      as float patches (taken by one concatenate, by two, or by a gather), int16 patches and a sum of shifted
+#      slices (experiments/patch_layout_bench.py).
 # Every bench writes its JSON after each measurement, so a step stopped at its limit keeps what it measured.
 # Results archived as $OUT/perf.tgz.
 set -u
@@ -52,7 +54,7 @@ for s in ${STEPS:-1 4}; do
          --seq-train-steps 200 --json "$OUT/bench_train.json" ;;
     4) extra=${SET:+_${SET//[^A-Za-z0-9]/_}}  # SET: --set items for the profiled preset (e.g. num_seeds=24)
        step "bench_profile$extra" "${LIMIT_PROFILE:-180}" "${BENCH[@]}" --sections profile \
-         --profile-dir /tmp/bench_profile ${SET:+--set $SET} --json "$OUT/bench_profile$extra.json" ;;
+         --profile-dir /tmp/bench_profile --profile-top "${PROFILE_TOP:-15}" ${SET:+--set $SET} --json "$OUT/bench_profile$extra.json" ;;
     5) step bench_env "${LIMIT_ENV:-200}" "${BENCH[@]}" --sections env --physics kinematic --step batch,vmap \
          --batch-sizes 4096,16384 --json "$OUT/bench_env.json" ;;
     6) step bench_train_before "${LIMIT_BEFORE:-120}" "${BENCH[@]}" --sections train --episodes 300 \

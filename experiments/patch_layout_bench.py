@@ -14,7 +14,12 @@ warm-ups, then ``--repeats`` timed calls alternating between the layouts; also h
 from ``lax.conv_general_dilated`` (the reference both should match). Then the State-Net's pair of batches (obs and
 next_obs, B images each, as in its loss): both through the camera in two passes (the package's) or in one pass of
 2B images, for each layout, timed alike (``pairs``). Last, the first layer alone on uint8 pixels, as the package
-normalises them, in three forms (``first_layer``, see ``first_layer``). Any device: the JSON names it.
+normalises them, in five forms (``first_layer``, see ``first_layer``). Any device: the JSON names it.
+
+Two more ways to build the same offset-major patches (the same values in the same layout, so the same matmul: bit
+for bit the package's results): ``two_stage`` (two concatenates of 5 (or 3) strided slices each, the column offsets
+then the row offsets, instead of one of 25 (or 9)), timed in both layers and in the first alone, and ``gather`` (one
+gather at static indices), in the first layer alone (its transpose, a scatter-add, would be conv2's backward pass).
 
     python experiments/patch_layout_bench.py --runs 24 --batch 256 --out patch_layout.json
 """
@@ -40,8 +45,39 @@ from rsprior_jax.networks import offset_slices, strided_patches  # noqa: E402
 LAYERS = (((5, 5), (2, 2), 3, 16), ((3, 3), (2, 2), 16, 32))  # (window, strides, in, out): the camera branch's
 
 
+def two_stage_patches(x, window, strides, padding):
+    """The offset-major patches of ``strided_patches(..., offsets_minor=False)``, the same values in the same
+    layout, built in two stages of strided slices: the column offsets first ([B, H', w, kw, C], from the padded
+    rows), then the row offsets of that ([B, h, w, kh, kw, C]); two concatenates of kw and kh pieces instead of one of
+    kh * kw."""
+    (kh, kw), (sh, sw) = window, strides
+    pads = jax.lax.padtype_to_pads(x.shape[1:3], window, strides, padding)
+    x = jnp.pad(x, [(0, 0), *pads, (0, 0)])
+    h = (x.shape[1] - kh) // sh + 1
+    w = (x.shape[2] - kw) // sw + 1
+    cols = jnp.stack([x[:, :, dx : dx + (w - 1) * sw + 1 : sw] for dx in range(kw)], -2)  # [B, H', w, kw, C]
+    rows = jnp.stack([cols[:, dy : dy + (h - 1) * sh + 1 : sh] for dy in range(kh)], -3)  # [B, h, w, kh, kw, C]
+    return rows.reshape(*rows.shape[:3], -1)
+
+
+def gathered_patches(x, window, strides, padding):
+    """The same offset-major patches by one gather of the padded image at static (row, column) indices."""
+    (kh, kw), (sh, sw) = window, strides
+    pads = jax.lax.padtype_to_pads(x.shape[1:3], window, strides, padding)
+    x = jnp.pad(x, [(0, 0), *pads, (0, 0)])
+    h = (x.shape[1] - kh) // sh + 1
+    w = (x.shape[2] - kw) // sw + 1
+    i, j, dy, dx = np.meshgrid(np.arange(h), np.arange(w), np.arange(kh), np.arange(kw), indexing="ij")
+    rows = (i * sh + dy).reshape(h, w, kh * kw)
+    cols = (j * sw + dx).reshape(h, w, kh * kw)
+    patches = x[:, rows, cols]  # [B, h, w, kh * kw, C]
+    return patches.reshape(*patches.shape[:3], -1)
+
+
 def conv(layout, x, kernel, window, strides):
     features = kernel.shape[-1]
+    if layout == "two_stage":
+        return two_stage_patches(x, window, strides, "SAME") @ kernel.reshape(-1, features)
     if layout == "channel_major":  # PatchConv(extract="slices") until 2026-12-22
         return strided_patches(x, window, strides, "SAME") @ jnp.moveaxis(kernel, -2, 0).reshape(-1, features)
     if layout == "offset_major":  # PatchConv(extract="slices") since
@@ -94,7 +130,8 @@ def pair_times(layouts, kernels, obs, next_obs, repeats):
 
 def first_layer(variant, kernel, pixels):
     """The camera's conv1 on uint8 `pixels` [B, 24, 32, 3] as the package normalises them (x / 255 - 0.5):
-    "offset_major" (the package's `slices`: float patches @ kernel), "centred_int16" (patches of the int16
+    "offset_major" (the package's `slices`: float patches @ kernel), "two_stage" and "gather" (the same patches built
+    by ``two_stage_patches`` and ``gathered_patches``), "centred_int16" (patches of the int16
     2x - 255, exact in any float format of 8 or more mantissa bits, @ kernel, then / 510: a half as many bytes of
     patches) or "shifted_sum" (the sum over the 25 window offsets of each strided slice @ that offset's [3, 16]
     kernel: no patch array)."""
@@ -104,8 +141,10 @@ def first_layer(variant, kernel, pixels):
         patches = strided_patches(centred, window, strides, "SAME", offsets_minor=False)
         return (patches.astype(jnp.float32) @ kernel.reshape(-1, features)) / 510.0
     x = pixels.astype(jnp.float32) / 255.0 - 0.5
-    if variant == "offset_major":
-        return conv("offset_major", x, kernel, window, strides)
+    if variant in ("offset_major", "two_stage"):
+        return conv(variant, x, kernel, window, strides)
+    if variant == "gather":
+        return gathered_patches(x, window, strides, "SAME") @ kernel.reshape(-1, features)
     if variant == "shifted_sum":
         per_offset = kernel.reshape(-1, x.shape[-1], features)  # [25, 3, 16], row-major offsets
         pieces = offset_slices(x, window, strides, "SAME")  # 25 of [B, h, w, 3]
@@ -120,7 +159,7 @@ def first_layer_times(runs, batch, repeats):
     pixels = jax.random.randint(k1, (runs, batch, 24, 32, 3), 0, 256).astype(jnp.uint8)
     window, _, c_in, c_out = LAYERS[0]
     kernel = 0.1 * jax.random.normal(k2, (runs, *window, c_in, c_out))
-    variants = ("offset_major", "centred_int16", "shifted_sum")
+    variants = ("offset_major", "two_stage", "gather", "centred_int16", "shifted_sum")
     out = timed({v: (lambda k, x, v=v: jnp.sum(jnp.tanh(first_layer(v, k, x)) ** 2)) for v in variants},
                 (kernel, pixels), repeats)
     reference = np.asarray(jax.jit(jax.vmap(functools.partial(first_layer, "lax")))(kernel, pixels))
@@ -143,7 +182,7 @@ def main(argv=None):
     images = jax.random.uniform(keys[0], (args.runs, args.batch, 24, 32, 3))
     kernels = tuple(0.1 * jax.random.normal(k, (args.runs, *w, c_in, c_out))
                     for k, (w, _, c_in, c_out) in zip(keys[1:], LAYERS))
-    layouts = ("channel_major", "offset_major")
+    layouts = ("channel_major", "offset_major", "two_stage")
     timings = timed({layout: (lambda ks, x, layout=layout: jnp.sum(camera(layout, ks, x) ** 2)) for layout in layouts},
                     (kernels, images), args.repeats)
     reference = np.asarray(jax.jit(jax.vmap(lambda ks, x: camera("lax", ks, x)))(kernels, images))
@@ -151,7 +190,8 @@ def main(argv=None):
         got = np.asarray(jax.jit(jax.vmap(lambda ks, x, layout=layout: camera(layout, ks, x)))(kernels, images))
         timings[layout]["max_abs_diff_vs_lax"] = float(np.max(np.abs(got - reference)))
     med = {layout: timings[layout]["median_s"] for layout in layouts}
-    pairs = pair_times(layouts, kernels, images, jax.random.uniform(keys[0], images.shape, minval=-1.0), args.repeats)
+    next_images = jax.random.uniform(keys[0], images.shape, minval=-1.0)
+    pairs = pair_times(layouts[:2], kernels, images, next_images, args.repeats)
     first = first_layer_times(args.runs, args.batch, args.repeats)
     dev = jax.devices()[0]
     res = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -162,14 +202,16 @@ def main(argv=None):
            "pairs": pairs,
            "first_layer": first,
            "joint_over_split_speedup": {
-               k: pairs[f"{k}_split"]["median_s"] / pairs[f"{k}_joint"]["median_s"] for k in layouts}}
+               k: pairs[f"{k}_split"]["median_s"] / pairs[f"{k}_joint"]["median_s"] for k in layouts[:2]},
+           "two_stage_over_offset_speedup": med["offset_major"] / med["two_stage"]}
     for layout in layouts:
         r = res["layouts"][layout]
         print(f"{layout:<14} compile {r['compile_s']:6.1f} s  median {1e3 * r['median_s']:9.2f} ms  "
               f"max |diff| vs lax {r['max_abs_diff_vs_lax']:.2e}")
     print(f"offset-major / channel-major speed-up: {res['offset_over_channel_speedup']:.2f}x "
           f"({dev.device_kind}, {args.runs} runs x {args.batch} images)")
-    for layout in layouts:
+    print(f"two-stage / offset-major speed-up: {res['two_stage_over_offset_speedup']:.2f}x")
+    for layout in layouts[:2]:
         print(f"{layout:<14} obs + next_obs: two passes {1e3 * pairs[f'{layout}_split']['median_s']:9.2f} ms, one pass "
               f"{1e3 * pairs[f'{layout}_joint']['median_s']:9.2f} ms ({res['joint_over_split_speedup'][layout]:.2f}x)")
     for variant, r in first.items():

@@ -17,6 +17,7 @@ from typing import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 MODALITIES = ("camera+lidar", "camera", "lidar")
 CONV_IMPLS = ("lax", "patches", "slices")
@@ -43,6 +44,22 @@ def offset_slices(x, window, strides, padding) -> list:
     return pieces
 
 
+def gathered_patches(x, window, strides, padding):
+    """The offset-major patches of ``strided_patches(..., offsets_minor=False)``, the same values in the same layout,
+    by one gather of the padded `x` at static indices. Cheaper to build than the concatenate of one slice per offset
+    (measured by experiments/patch_layout_bench.py), but its transpose is a scatter-add: for a layer whose input needs
+    no gradient (the camera's first, on the image)."""
+    spatial = x.shape[1:-1]
+    pads = jax.lax.padtype_to_pads(spatial, window, strides, padding)
+    x = jnp.pad(x, [(0, 0), *pads, (0, 0)])
+    out = [(n + lo + hi - k) // s + 1 for n, (lo, hi), k, s in zip(spatial, pads, window, strides)]
+    grid = np.meshgrid(*[np.arange(n) for n in (*out, *window)], indexing="ij")
+    d = len(window)
+    index = tuple((grid[i] * strides[i] + grid[d + i]).reshape(*out, -1) for i in range(d))
+    patches = x[(slice(None), *index)]  # [B, *out, prod(window), C]
+    return patches.reshape(*patches.shape[:-2], -1)
+
+
 def strided_patches(x, window, strides, padding, offsets_minor: bool = True):
     """The image patches of ``lax.conv_general_dilated_patches`` (NHWC-like layout, "SAME" / "VALID"
     padding, no dilation), channel-major ([..., C * prod(window)]), built from one strided slice per window
@@ -58,8 +75,9 @@ class PatchConv(nn.Module):
     """``nn.Conv``'s parameters (kernel [*window, in, out], bias [out]) and result, computed as
     image patches @ kernel. Under ``vmap`` over per-run weights this is a batched matmul, where
     ``nn.Conv`` becomes a grouped convolution. ``extract``: how the patches are taken, "conv"
-    (``lax.conv_general_dilated_patches``, channel-major) or "slices" (``strided_patches``, offset-major); the same
-    values, multiplied by the kernel in each layout's order."""
+    (``lax.conv_general_dilated_patches``, channel-major), "slices" (``strided_patches``, offset-major) or "gather"
+    (``gathered_patches``: the patches of "slices", bit for bit, by a gather); the same values, multiplied by the
+    kernel in each layout's order."""
 
     features: int
     kernel_size: Sequence[int]
@@ -76,8 +94,11 @@ class PatchConv(nn.Module):
         if padding == "CIRCULAR":  # as nn.Conv: wrap-pad ((k - 1) // 2, k // 2), then VALID
             x = jnp.pad(x, [(0, 0), *[((k - 1) // 2, k // 2) for k in window], (0, 0)], mode="wrap")
             padding = "VALID"
-        if self.extract == "slices":  # offset-major, the kernel's own order: faster to write than channel-major
-            patches = strided_patches(x, window, tuple(self.strides), padding, offsets_minor=False)
+        if self.extract in ("slices", "gather"):  # offset-major, the kernel's own order: faster than channel-major
+            if self.extract == "gather":
+                patches = gathered_patches(x, window, tuple(self.strides), padding)
+            else:
+                patches = strided_patches(x, window, tuple(self.strides), padding, offsets_minor=False)
             return patches @ kernel.reshape(-1, self.features) + bias
         spatial = "DHW"[-len(window) :]
         dims = (f"N{spatial}C", f"OI{spatial}", f"N{spatial}C")
@@ -88,12 +109,16 @@ class PatchConv(nn.Module):
         return patches @ jnp.moveaxis(kernel, -2, 0).reshape(-1, self.features) + bias  # patches: channel-major
 
 
-def _conv(impl):
+def _conv(impl, on_input: bool = False):
+    """The convolution module of `impl`; `on_input`: the layer sees the network's input (no gradient needed there),
+    whose `slices` patches are then gathered (the same patches, cheaper to build, a dearer transpose)."""
     if impl not in CONV_IMPLS:
         raise ValueError(f"conv_impl {impl!r} is unknown; use one of {CONV_IMPLS}.")
     if impl == "lax":
         return nn.Conv
-    return functools.partial(PatchConv, extract="slices" if impl == "slices" else "conv")
+    if impl == "slices":
+        return functools.partial(PatchConv, extract="gather" if on_input else "slices")
+    return functools.partial(PatchConv, extract="conv")
 
 
 class CameraBranch(nn.Module):
@@ -104,10 +129,9 @@ class CameraBranch(nn.Module):
     @nn.compact
     def __call__(self, image):
         """image [B, H, W, 3] uint8 -> [B, n]."""
-        conv = _conv(self.conv_impl)
         x = image.astype(jnp.float32) / 255.0 - 0.5
-        x = nn.relu(conv(16, (5, 5), strides=(2, 2), name="conv1")(x))
-        x = nn.relu(conv(32, (3, 3), strides=(2, 2), name="conv2")(x))
+        x = nn.relu(_conv(self.conv_impl, on_input=True)(16, (5, 5), strides=(2, 2), name="conv1")(x))
+        x = nn.relu(_conv(self.conv_impl)(32, (3, 3), strides=(2, 2), name="conv2")(x))
         x = x.reshape(x.shape[0], -1)
         x = nn.relu(nn.Dense(self.hidden, name="dense")(x))
         return nn.Dense(self.state_dim, name="out")(x)

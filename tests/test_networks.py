@@ -8,7 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rsprior_jax.networks import StateNet, strided_patches
+from rsprior_jax import networks
+from rsprior_jax.networks import StateNet, gathered_patches, strided_patches
 
 
 def _inputs(B=3, H=12, W=16, beams=40):
@@ -77,6 +78,22 @@ def test_strided_patches_are_the_patch_convolutions(shape, window, strides, padd
     c, k = shape[-1], int(np.prod(window))
     swapped = np.swapaxes(np.asarray(want).reshape(*want.shape[:-1], c, k), -1, -2).reshape(want.shape)
     np.testing.assert_array_equal(other, swapped)
+    # gathered: offset-major's patches, bit for bit
+    np.testing.assert_array_equal(gathered_patches(x, window, strides, padding), other)
+
+
+def test_slices_states_and_gradients_are_those_of_strided_patches_in_every_layer(monkeypatch):
+    """`slices` gathers the camera's first-layer patches (the same values and layout as strided slices, so the same
+    matmul): its states and gradients are those of strided slices in every layer, bit for bit."""
+    camera, lidar = _inputs(H=24, W=32)
+    net = StateNet(5, "camera+lidar", 16, conv_impl="slices")
+    params = net.init(jax.random.PRNGKey(5), camera, lidar)
+    loss = lambda p: jnp.sum(jnp.sin(net.apply(p, camera, lidar)))
+    got = jax.jit(jax.value_and_grad(loss))(params)
+    monkeypatch.setattr(networks, "gathered_patches", lambda *a: strided_patches(*a, offsets_minor=False))
+    want = jax.jit(jax.value_and_grad(loss))(params)
+    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_slices_sum_the_patch_convolutions_products_in_another_order():
