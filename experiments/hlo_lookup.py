@@ -4,7 +4,8 @@ A GPU profile (``bench --sections profile``) names kernels by the HLO instructio
 (e.g. ``loop_dynamic_update_slice_fusion.81``), but the text of ``compiled.as_text()`` is taken before XLA's last
 passes (command buffers among them), so some of those names are not in it. This script compiles the chunk of a
 preset (``--set`` items as the bench's) with XLA's dump of the optimised module, then for each ``--names`` entry
-prints its definition, its JAX op, the computation that holds it and the chain of ``while`` / ``conditional`` /
+prints its definition, its JAX op (for a fusion or a call, such as a command buffer, the JAX ops and the opcodes
+of what it holds), the computation that holds it and the chain of ``while`` / ``conditional`` /
 ``call`` / ``fusion`` instructions that lead from the entry computation to that computation (with a ``while``'s
 known trip count where XLA gives one). Same config, same compiler, same names: run it on the machine and jax of
 the profile. The JSON goes to ``--out``.
@@ -82,14 +83,16 @@ def lookup(text: str, names) -> dict:
             continue
         comp, line = defined[key]
         op = re.search(r'op_name="([^"]+)"', line)
-        fused_ops = []
-        called = re.search(r"calls=%?([\w.\-]+)", line)
-        if called and called.group(1) in comps:  # a fusion: the JAX ops of what it fuses
-            body = "\n".join(comps[called.group(1)])
-            fused_ops = sorted({m.group(1) for m in re.finditer(r'op_name="([^"]+)"', body)})
+        fused_ops, body_opcodes = [], {}
+        called = re.search(r"(?:calls|to_apply)=%?([\w.\-]+)", line)
+        if called and called.group(1) in comps:  # a fusion or a call (a command buffer): what it holds
+            lines = comps[called.group(1)][1:]
+            fused_ops = sorted({m.group(1) for m in re.finditer(r'op_name="([^"]+)"', "\n".join(lines))})
+            for op_code in filter(None, map(opcode, lines)):
+                body_opcodes[op_code] = body_opcodes.get(op_code, 0) + 1
         out[name] = {"found": True, "name": key, "definition": line.split(", metadata=")[0][:600],
-                     "op": op.group(1) if op else None, "fused_ops": fused_ops[:20], "computation": comp,
-                     "chain": chain(comp)}
+                     "op": op.group(1) if op else None, "fused_ops": fused_ops[:20 if not body_opcodes else 200],
+                     "body_opcodes": body_opcodes, "computation": comp, "chain": chain(comp)}
     return out
 
 
@@ -99,6 +102,7 @@ def main(argv=None):
     p.add_argument("--set", nargs="*", default=None, metavar="NAME=VALUE")
     p.add_argument("--names", nargs="+", required=True, help="HLO instruction names (as a profile gives them)")
     p.add_argument("--out", default=None, help="JSON file")
+    p.add_argument("--save-module", default=None, metavar="PATH.gz", help="also keep the optimised module, gzipped")
     args = p.parse_args(argv)
     dump = tempfile.mkdtemp(prefix="hlo_dump_")
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --xla_dump_to={dump} --xla_dump_hlo_as_text"
@@ -118,6 +122,11 @@ def main(argv=None):
     if not files:
         raise SystemExit(f"no optimised chunk module in the dump {dump}")
     text = open(files[-1]).read()
+    if args.save_module:
+        import gzip
+
+        with gzip.open(args.save_module, "wt") as f:
+            f.write(text)
     res = {"device": str(jax.devices()[0]), "jax": jax.__version__, "preset": args.preset, "set": args.set,
            "module": os.path.basename(files[-1]), "lookup": lookup(text, args.names)}
     print(json.dumps(res, indent=1))
