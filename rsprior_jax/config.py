@@ -84,9 +84,10 @@ class TrainConfig:
     conv_impl: str = "slices"
     """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv), 'patches' (patches @ kernel, the patches
     taken by a patch convolution) or 'slices' (the same patches taken by strided slices, exact copies with a cheap
-    backward pass, laid out in the kernel's order): the same parameters, and results within float rounding; the last
-    two are a batched matmul under vmap over runs. Acting and the cached-state refresh use nn.Conv. The default since
-    2026-12-22 ('lax' before); on an H100 'slices' trained a seed to the same bits twice, 'lax' not."""
+    backward pass, laid out in the kernel's order; the camera's first layer gathers them): the same parameters, and
+    results within float rounding; the last two are a batched matmul under vmap over runs. Acting and the cached-state
+    refresh use nn.Conv. The default since 2026-12-22 ('lax' before); on an H100 'slices' trained a seed to the same
+    bits twice, 'lax' not."""
     state_update_mode: str = "coalesce"
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due
     ones); 'coalesce': a due run waits, untouched (no env step, no DDQN update), until the other runs soon due
