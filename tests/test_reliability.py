@@ -25,6 +25,23 @@ def test_non_finite_loss_stops_with_a_clear_message(tmp_path):
     assert (out / "metrics.csv").exists()  # what was logged so far is kept
 
 
+def test_non_finite_parameters_are_named():
+    """One compiled check for all leaves: a NaN anywhere in either net's parameters names that net."""
+    import types
+
+    import jax.numpy as jnp
+
+    metrics = {"td_loss_sum": np.zeros(2), "prior_terms": {"total": np.zeros(2)}}
+    finite = {"dense": {"kernel": jnp.ones((2, 3, 4)), "bias": jnp.zeros((2, 4))}}
+    runs = types.SimpleNamespace(q_params=finite, s_params={"conv": {"kernel": jnp.ones((2, 5))}})
+    assert runner._check_finite(3, metrics, runs) is None
+    broken = {"conv": {"kernel": jnp.ones((2, 5)).at[1, 2].set(jnp.nan)}}
+    message = runner._check_finite(3, metrics, types.SimpleNamespace(q_params=finite, s_params=broken))
+    assert message == "parameters s_params became non-finite in chunk 3"
+    message = runner._check_finite(4, metrics, types.SimpleNamespace(q_params=broken, s_params=finite))
+    assert message == "parameters q_params became non-finite in chunk 4"
+
+
 def test_unwritable_run_folder(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")

@@ -16,6 +16,7 @@ import numpy as np
 
 from rsprior_jax import config as C
 from rsprior_jax import rundir
+from rsprior_jax.drivers.ahead import compile_ahead
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import check_fits
 from rsprior_jax.rundir import LOSS_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, TrainingError, atomic_write, csv_text
@@ -42,6 +43,17 @@ def _row(chunk, runs, m, num_envs) -> dict:
     return row
 
 
+@jax.jit
+def _all_finite(q_params, s_params):
+    """(Q-Net, State-Net) parameters all finite: one program for every leaf (a check per leaf compiled one each)."""
+    return tuple(jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
+                 for tree in (q_params, s_params))
+
+
+def _eval_key(seed):
+    return jax.random.PRNGKey(seed + 1)
+
+
 def _check_finite(chunk, m, runs):
     m = jax.tree_util.tree_map(np.asarray, m)
     if not np.all(np.isfinite(m["td_loss_sum"])):
@@ -49,9 +61,8 @@ def _check_finite(chunk, m, runs):
     for k, v in m["prior_terms"].items():
         if not np.all(np.isfinite(v)):
             return f"the prior loss term {k!r} became non-finite in chunk {chunk}"
-    for name in ("q_params", "s_params"):
-        leaves = jax.tree_util.tree_leaves(getattr(runs, name))
-        if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
+    for name, finite in zip(("q_params", "s_params"), _all_finite(runs.q_params, runs.s_params)):
+        if not bool(finite):
             return f"parameters {name} became non-finite in chunk {chunk}"
     return None
 
@@ -82,7 +93,8 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
 
 def _start(config, hypers, out, seed, resume, overwrite, stop, log):
     """Check everything, then make the folder and the runs -> (config, hypers, seed, trainer, runs, rows, timing,
-    start), or None if a stop came first. Nothing is written or deleted before every check has passed."""
+    start, ahead), or None if a stop came first. Nothing is written or deleted before every check has passed.
+    `ahead`: the chunk and the evaluation, compiling in threads of their own while ``init`` compiles here."""
     import orbax.checkpoint as ocp
 
     rundir.check_folder(out, resume, overwrite)
@@ -115,7 +127,9 @@ def _start(config, hypers, out, seed, resume, overwrite, stop, log):
     try:
         if not resume:
             rundir.save_config(out, config, hypers, seed)
-        runs = trainer.init(*init_args(config, hypers, seed))
+        args = init_args(config, hypers, seed)
+        ahead = compile_ahead(trainer, args, _eval_key(seed))
+        runs = trainer.init(*args)
         if start:
             abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, runs)
             runs = rundir.restore_checkpoint(reader, start, abstract, ckpt_dir)
@@ -129,7 +143,7 @@ def _start(config, hypers, out, seed, resume, overwrite, stop, log):
         return None
     if start:
         log(f"resumed {out} at chunk {start} ({int(np.asarray(runs.episodes).min())} episodes)")
-    return config, hypers, seed, trainer, runs, rows, timing, start
+    return config, hypers, seed, trainer, runs, rows, timing, start, ahead
 
 
 def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_every_s, max_chunks, log,
@@ -141,7 +155,7 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
     started = _start(config, hypers, out, seed, resume, overwrite, stop, log)
     if started is None:
         return {"stopped": True, "chunk": 0}
-    config, hypers, seed, trainer, runs, rows, timing, start = started
+    config, hypers, seed, trainer, runs, rows, timing, start, ahead = started
     ckpt_dir = os.path.abspath(os.path.join(out, "checkpoints"))
     manager = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(max_to_keep=keep_checkpoints,
                                                                                     create=True))
@@ -184,7 +198,8 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
         bar.refresh()
 
     try:
-        result = run_chunks(trainer.chunk, runs, on_chunk, requested, done=budget_reached(config.episodes),
+        chunk_fn = lambda r: ahead.chunk.get()(r)  # noqa: E731  (waits for its compile at the first chunk only)
+        result = run_chunks(chunk_fn, runs, on_chunk, requested, done=budget_reached(config.episodes),
                             limit=chunk_limit(config, trainer.env.config.max_steps), start=start,
                             max_chunks=max_chunks, checkpoint=save,
                             checkpoint_every_s=checkpoint_every_s, signals=False)  # ``stop`` has them
@@ -202,7 +217,7 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
         log(f"stopped at chunk {chunk} ({why}); continue with --resume {out}")
         return {"stopped": True, "chunk": chunk}
     save(chunk, runs)
-    ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), trainer.evaluate(runs, jax.random.PRNGKey(seed + 1)))
+    ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), ahead.evaluate.get()(runs, _eval_key(seed)))
     summary = rundir.summarize_log(log_arrays, n)
     summary.update(ev)
     summary["eval_success_mean"] = float(np.mean(ev["eval_success"]))

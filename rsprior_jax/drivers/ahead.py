@@ -1,0 +1,50 @@
+"""A trainer's chunk and evaluation compiled ahead, each in a thread of its own, while the caller compiles and runs
+``init``: XLA compiles without holding the GIL, so on a machine with cores to spare a cold start waits for about the
+longest of the three compiles rather than their sum (the evaluation's is otherwise paid after the last chunk).
+
+The executables are those ``jax.jit`` would build for the same arguments (the same lowering; the persistent compile
+cache serves both), and ``Trainer.chunk`` keeps its shapes and dtypes from one chunk to the next, so the chunk's
+compiled program takes its own output. The threads are daemons: a stop before the first chunk does not wait for them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+
+import jax
+
+
+class Compiling:
+    """``fn.lower(*args).compile()`` in a daemon thread; ``get()`` waits and returns the executable, or raises what
+    the compile raised."""
+
+    def __init__(self, name: str, fn, *args):
+        self._out, self._error = None, None
+        self._thread = threading.Thread(target=self._run, args=(fn, args), name=f"compile-{name}", daemon=True)
+        self._thread.start()
+
+    def _run(self, fn, args):
+        try:
+            self._out = fn.lower(*args).compile()
+        except BaseException as e:  # handed to the caller by get()
+            self._error = e
+
+    def get(self):
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._out
+
+
+@dataclasses.dataclass(frozen=True)
+class Ahead:
+    chunk: Compiling  # get() -> the compiled ``trainer.chunk`` (runs -> runs, metrics)
+    evaluate: Compiling  # get() -> the compiled ``trainer.evaluate`` (runs, key -> evaluation)
+
+
+def compile_ahead(trainer, init_args, eval_key) -> Ahead:
+    """Start compiling `trainer`'s chunk and evaluation for the runs ``trainer.init(*init_args)`` makes (their shapes,
+    from ``jax.eval_shape``: nothing is computed) and a key like `eval_key`."""
+    runs = jax.eval_shape(trainer.init, *init_args)
+    return Ahead(Compiling("chunk", trainer.chunk, runs), Compiling("evaluate", trainer.evaluate, runs, eval_key))
