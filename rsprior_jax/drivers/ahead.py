@@ -4,7 +4,9 @@ longest of the three compiles rather than their sum (the evaluation's is otherwi
 
 The executables are those ``jax.jit`` would build for the same arguments (the same lowering; the persistent compile
 cache serves both), and ``Trainer.chunk`` keeps its shapes and dtypes from one chunk to the next, so the chunk's
-compiled program takes its own output. The threads are daemons: a stop before the first chunk does not wait for them.
+compiled program takes its own output. The threads are not daemons: a process that stops or fails before its first
+chunk exits once the compiles in flight have finished (one that exited while XLA compiles aborts), and a second stop
+signal still ends it at once (``loop.StopSignals``).
 """
 
 from __future__ import annotations
@@ -16,12 +18,12 @@ import jax
 
 
 class Compiling:
-    """``fn.lower(*args).compile()`` in a daemon thread; ``get()`` waits and returns the executable, or raises what
+    """``fn.lower(*args).compile()`` in a thread of its own; ``get()`` waits and returns the executable, or raises what
     the compile raised."""
 
     def __init__(self, name: str, fn, *args):
         self._out, self._error = None, None
-        self._thread = threading.Thread(target=self._run, args=(fn, args), name=f"compile-{name}", daemon=True)
+        self._thread = threading.Thread(target=self._run, args=(fn, args), name=f"compile-{name}")
         self._thread.start()
 
     def _run(self, fn, args):
@@ -41,6 +43,15 @@ class Compiling:
 class Ahead:
     chunk: Compiling  # get() -> the compiled ``trainer.chunk`` (runs -> runs, metrics)
     evaluate: Compiling  # get() -> the compiled ``trainer.evaluate`` (runs, key -> evaluation)
+
+
+def chunk_ahead(chunk, init, init_args, sharding=None) -> Compiling:
+    """Start compiling `chunk` for the runs ``init(*init_args)`` makes (their shapes from ``jax.eval_shape``; every
+    leaf placed by `sharding` where given, as a sweep shards its runs over the device mesh)."""
+    runs = jax.eval_shape(init, *init_args)
+    if sharding is not None:
+        runs = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), runs)
+    return Compiling("chunk", chunk, runs)
 
 
 def compile_ahead(trainer, init_args, eval_key) -> Ahead:

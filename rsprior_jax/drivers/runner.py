@@ -80,7 +80,8 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
 
     SIGINT/SIGTERM are a stop request from the start (compiling included): after the chunk in
     flight the runs are checkpointed and this returns ``{"stopped": True, ...}``; before the first
-    chunk nothing is trained and it returns at once. A second signal exits the process at once.
+    chunk nothing is trained and it returns at once (the process then exits when the chunk's and the
+    evaluation's compiles in flight end, ``drivers/ahead.py``). A second signal exits the process at once.
     ``max_chunks`` stops early (after saving a checkpoint), as an interruption would; so does
     ``should_stop()`` returning True after a chunk (a caller's own stop request, e.g. a signal
     that came before this function took over SIGINT/SIGTERM).

@@ -61,6 +61,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from rsprior_jax import config as C
+from rsprior_jax.drivers.ahead import chunk_ahead
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import MEMORY_FACTOR, device_budget_bytes, state_bytes
 from rsprior_jax.drivers.sweep_grid import grid_points, parse_grid, parse_points, point_label
@@ -266,6 +267,9 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
         return write_report(sweep, out) if lead else []
     trainer = make_train(sweep.config.replace(num_seeds=chunk_size // D))
     init, chunk_fn = _compiled(trainer, mesh)
+    # The chunk compiles in a thread of its own while the first chunk's init compiles and runs (drivers/ahead.py).
+    args0 = sweep.init_args(chunks[0] + [chunks[0][-1]] * (chunk_size - len(chunks[0])))  # shapes only
+    ahead = chunk_ahead(chunk_fn, init, args0, NamedSharding(mesh, P("runs")))
     limit = chunk_limit(sweep.config, trainer.env.config.max_steps)
     manager = ocp.CheckpointManager(os.path.abspath(os.path.join(out, "inflight")),
                                     options=ocp.CheckpointManagerOptions(max_to_keep=1, create=True))
@@ -299,8 +303,8 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                     log(f"continuing the interrupted chunk of runs {members[0]}..{members[-1]} at chunk step {steps}")
         if runs is None:
             runs = init(*args)
-        result = run_chunks(chunk_fn, runs, should_stop=stopping, signals=False, start=steps, limit=limit,
-                            done=budget_reached(sweep.config.episodes, _to_host))
+        result = run_chunks(lambda r: ahead.get()(r), runs, should_stop=stopping, signals=False, start=steps,
+                            limit=limit, done=budget_reached(sweep.config.episodes, _to_host))
         runs = result.runs
         jax.block_until_ready(runs.episodes)
         wall = elapsed + time.perf_counter() - t0
