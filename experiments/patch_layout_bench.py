@@ -19,7 +19,8 @@ normalises them, in five forms (``first_layer``, see ``first_layer``). Any devic
 Two more ways to build the same offset-major patches (the same values in the same layout, so the same matmul: bit
 for bit the package's results): ``two_stage`` (two concatenates of 5 (or 3) strided slices each, the column offsets
 then the row offsets, instead of one of 25 (or 9)), timed in both layers and in the first alone, and ``gather`` (one
-gather at static indices), in the first layer alone (its transpose, a scatter-add, would be conv2's backward pass).
+gather at static indices, ``networks.gathered_patches``: the package's first layer since), in the first layer alone
+(its transpose, a scatter-add, would be conv2's backward pass).
 
     python experiments/patch_layout_bench.py --runs 24 --batch 256 --out patch_layout.json
 """
@@ -40,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from rsprior_jax.networks import offset_slices, strided_patches  # noqa: E402
+from rsprior_jax.networks import gathered_patches, offset_slices, strided_patches  # noqa: E402
 
 LAYERS = (((5, 5), (2, 2), 3, 16), ((3, 3), (2, 2), 16, 32))  # (window, strides, in, out): the camera branch's
 
@@ -58,20 +59,6 @@ def two_stage_patches(x, window, strides, padding):
     cols = jnp.stack([x[:, :, dx : dx + (w - 1) * sw + 1 : sw] for dx in range(kw)], -2)  # [B, H', w, kw, C]
     rows = jnp.stack([cols[:, dy : dy + (h - 1) * sh + 1 : sh] for dy in range(kh)], -3)  # [B, h, w, kh, kw, C]
     return rows.reshape(*rows.shape[:3], -1)
-
-
-def gathered_patches(x, window, strides, padding):
-    """The same offset-major patches by one gather of the padded image at static (row, column) indices."""
-    (kh, kw), (sh, sw) = window, strides
-    pads = jax.lax.padtype_to_pads(x.shape[1:3], window, strides, padding)
-    x = jnp.pad(x, [(0, 0), *pads, (0, 0)])
-    h = (x.shape[1] - kh) // sh + 1
-    w = (x.shape[2] - kw) // sw + 1
-    i, j, dy, dx = np.meshgrid(np.arange(h), np.arange(w), np.arange(kh), np.arange(kw), indexing="ij")
-    rows = (i * sh + dy).reshape(h, w, kh * kw)
-    cols = (j * sw + dx).reshape(h, w, kh * kw)
-    patches = x[:, rows, cols]  # [B, h, w, kh * kw, C]
-    return patches.reshape(*patches.shape[:3], -1)
 
 
 def conv(layout, x, kernel, window, strides):
@@ -130,10 +117,10 @@ def pair_times(layouts, kernels, obs, next_obs, repeats):
 
 def first_layer(variant, kernel, pixels):
     """The camera's conv1 on uint8 `pixels` [B, 24, 32, 3] as the package normalises them (x / 255 - 0.5):
-    "offset_major" (the package's `slices`: float patches @ kernel), "two_stage" and "gather" (the same patches built
-    by ``two_stage_patches`` and ``gathered_patches``), "centred_int16" (patches of the int16
-    2x - 255, exact in any float format of 8 or more mantissa bits, @ kernel, then / 510: a half as many bytes of
-    patches) or "shifted_sum" (the sum over the 25 window offsets of each strided slice @ that offset's [3, 16]
+    "offset_major" (`slices` before its first layer was gathered: float patches @ kernel), "two_stage" and "gather"
+    (the same patches built by ``two_stage_patches`` and ``networks.gathered_patches``), "centred_int16" (patches of
+    the int16 2x - 255, exact in any float format of 8 or more mantissa bits, @ kernel, then / 510: half as many
+    bytes of patches) or "shifted_sum" (the sum over the 25 window offsets of each strided slice @ that offset's [3, 16]
     kernel: no patch array)."""
     window, strides, _, features = LAYERS[0]
     if variant == "centred_int16":

@@ -45,17 +45,23 @@ class Ahead:
     evaluate: Compiling  # get() -> the compiled ``trainer.evaluate`` (runs, key -> evaluation)
 
 
-def chunk_ahead(chunk, init, init_args, sharding=None) -> Compiling:
-    """Start compiling `chunk` for the runs ``init(*init_args)`` makes (their shapes from ``jax.eval_shape``; every
-    leaf placed by `sharding` where given, as a sweep shards its runs over the device mesh)."""
+def _runs_of(init, init_args, sharding=None):
+    """The shapes of the runs ``init(*init_args)`` makes (``jax.eval_shape``: nothing is computed), every leaf placed
+    by `sharding` where given."""
     runs = jax.eval_shape(init, *init_args)
     if sharding is not None:
         runs = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), runs)
-    return Compiling("chunk", chunk, runs)
+    return runs
+
+
+def chunk_ahead(chunk, init, init_args, sharding=None) -> Compiling:
+    """Start compiling `chunk` for the runs ``init(*init_args)`` makes (placed by `sharding` where given, as a sweep
+    shards its runs over the device mesh)."""
+    return Compiling("chunk", chunk, _runs_of(init, init_args, sharding))
 
 
 def compile_ahead(trainer, init_args, eval_key) -> Ahead:
-    """Start compiling `trainer`'s chunk and evaluation for the runs ``trainer.init(*init_args)`` makes (their shapes,
-    from ``jax.eval_shape``: nothing is computed) and a key like `eval_key`."""
-    runs = jax.eval_shape(trainer.init, *init_args)
+    """Start compiling `trainer`'s chunk and evaluation for the runs ``trainer.init(*init_args)`` makes and a key like
+    `eval_key`."""
+    runs = _runs_of(trainer.init, init_args)
     return Ahead(Compiling("chunk", trainer.chunk, runs), Compiling("evaluate", trainer.evaluate, runs, eval_key))

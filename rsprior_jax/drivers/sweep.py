@@ -268,8 +268,8 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
     trainer = make_train(sweep.config.replace(num_seeds=chunk_size // D))
     init, chunk_fn = _compiled(trainer, mesh)
     # The chunk compiles in a thread of its own while the first chunk's init compiles and runs (drivers/ahead.py).
-    args0 = sweep.init_args(chunks[0] + [chunks[0][-1]] * (chunk_size - len(chunks[0])))  # shapes only
-    ahead = chunk_ahead(chunk_fn, init, args0, NamedSharding(mesh, P("runs")))
+    padded = lambda members: members + [members[-1]] * (chunk_size - len(members))  # noqa: E731  (one compiled shape)
+    ahead = chunk_ahead(chunk_fn, init, sweep.init_args(padded(chunks[0])), NamedSharding(mesh, P("runs")))
     limit = chunk_limit(sweep.config, trainer.env.config.max_steps)
     manager = ocp.CheckpointManager(os.path.abspath(os.path.join(out, "inflight")),
                                     options=ocp.CheckpointManagerOptions(max_to_keep=1, create=True))
@@ -278,8 +278,7 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
     stopping = lambda: _all_hosts_any(stop())
     def train_chunk(n_chunk, members) -> bool:
         """Train one chunk of runs (from its in-flight checkpoint if any) and write their files; False if stopped."""
-        padded = members + [members[-1]] * (chunk_size - len(members))  # one compiled shape for every chunk
-        keys, hyp = sweep.init_args(padded)
+        keys, hyp = sweep.init_args(padded(members))
         log(f"chunk {n_chunk + 1}/{len(chunks)}: training runs {members[0]}..{members[-1]}")
         t0 = time.perf_counter()
         args = (_global(mesh, keys), {k: _global(mesh, v) for k, v in hyp.items()})
