@@ -29,13 +29,18 @@ SMALL_OUT_INIT_SCALE = 1e-2
 LIDAR_MAX_RANGE = 3.5  # m
 
 
+def _padded(x, window, strides, padding):
+    """`x` (NHWC-like) padded as "SAME" / "VALID" asks -> (the padded `x`, the output's spatial sizes)."""
+    spatial = x.shape[1:-1]
+    pads = jax.lax.padtype_to_pads(spatial, window, strides, padding)
+    out = [(n + lo + hi - k) // s + 1 for n, (lo, hi), k, s in zip(spatial, pads, window, strides)]
+    return jnp.pad(x, [(0, 0), *pads, (0, 0)]), out
+
+
 def offset_slices(x, window, strides, padding) -> list:
     """One strided slice of `x` (NHWC-like, "SAME" / "VALID" padding, no dilation) per window offset, in row-major
     offset order (the patch convolution's): slice o holds every output position's input at offset o, [B, *out, C]."""
-    spatial = x.shape[1:-1]
-    pads = jax.lax.padtype_to_pads(spatial, window, strides, padding)
-    x = jnp.pad(x, [(0, 0), *pads, (0, 0)])
-    out = [(n + lo + hi - k) // s + 1 for n, (lo, hi), k, s in zip(spatial, pads, window, strides)]
+    x, out = _padded(x, window, strides, padding)
     pieces = []
     for offset in itertools.product(*(range(k) for k in window)):
         start = (0, *offset, 0)
@@ -49,10 +54,7 @@ def gathered_patches(x, window, strides, padding):
     by one gather of the padded `x` at static indices. Cheaper to build than the concatenate of one slice per offset
     (measured by experiments/patch_layout_bench.py), but its transpose is a scatter-add: for a layer whose input needs
     no gradient (the camera's first, on the image)."""
-    spatial = x.shape[1:-1]
-    pads = jax.lax.padtype_to_pads(spatial, window, strides, padding)
-    x = jnp.pad(x, [(0, 0), *pads, (0, 0)])
-    out = [(n + lo + hi - k) // s + 1 for n, (lo, hi), k, s in zip(spatial, pads, window, strides)]
+    x, out = _padded(x, window, strides, padding)
     grid = np.meshgrid(*[np.arange(n) for n in (*out, *window)], indexing="ij")
     d = len(window)
     index = tuple((grid[i] * strides[i] + grid[d + i]).reshape(*out, -1) for i in range(d))
