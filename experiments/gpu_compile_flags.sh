@@ -6,7 +6,7 @@
 # `bench --sections state_update` with `coalesce` on RUNS runs (a list, default "10"): the chunk's compile, then
 # two 160-episode trainings with their parameter digests (equal digests across variants: the same programs' results).
 # XLA's compile timers are on (TF_CPP_VMODULE: the GPU compiler, PTX, the HLO pass pipeline) and summed by
-# experiments/compile_phases.py for the chunk's module; the timer lines are then dropped from the kept log.
+# experiments/compile_phases.py for the chunk's module; of the timer lines the kept log holds the chunk's phases.
 # Each process's limit LIMIT (default 150 s). Results archived as $OUT/compile_flags.tgz.
 set -u
 source "$(dirname "$0")/gpu_start.sh"
@@ -26,7 +26,10 @@ for r in ${RUNS:-10}; do for i in ${ORDER:-1 2 2 1}; do
      --repeats 2 --episodes 160 --modes coalesce --no-update-parts --set "num_seeds=$r" \
      --json "$OUT/$tag.json" > "$OUT/$tag.txt" 2> "/tmp/$tag.err" < /dev/null)
   python "$HERE/compile_phases.py" "/tmp/$tag.err" --module chunk --out "$OUT/${tag}_phases.json" | head -n 14
-  grep -v " time: " "/tmp/$tag.err" | grep -v "Running HLO pass\|Invariant checker\|  HLO pass " > "$OUT/$tag.err"
+  # kept: the bench's own lines, XLA's warnings and ptxas's, and the chunk module's timer lines (the rest is summed)
+  grep -v '^I[0-9]\{4\} \|^ \|^BufferAssignment\|^$' "/tmp/$tag.err" > "$OUT/$tag.err"
+  grep 'subprocess_compilation\|latency_hiding_scheduler.cc\|service.cc' "/tmp/$tag.err" >> "$OUT/$tag.err"
+  grep ' time: .*jit_chunk' "/tmp/$tag.err" | grep -v 'HLO pass:' >> "$OUT/$tag.err"
   tail -n 2 "$OUT/$tag.err"
   rm -rf "$cache"
 done; done
