@@ -29,7 +29,7 @@ for r in ${RUNS:-10}; do for i in ${ORDER:-1 2 2 1}; do
   # kept: the bench's own lines, XLA's warnings and ptxas's, and the chunk module's timer lines (the rest is summed)
   grep -v '^I[0-9]\{4\} \|^ \|^BufferAssignment\|^$' "/tmp/$tag.err" > "$OUT/$tag.err"
   grep 'subprocess_compilation\|latency_hiding_scheduler.cc\|service.cc' "/tmp/$tag.err" >> "$OUT/$tag.err"
-  grep ' time: .*jit_chunk' "/tmp/$tag.err" | grep -v 'HLO pass:' >> "$OUT/$tag.err"
+  grep 'jit_chunk.* time: ' "/tmp/$tag.err" | grep -v 'HLO pass:' >> "$OUT/$tag.err"
   tail -n 2 "$OUT/$tag.err"
   rm -rf "$cache"
 done; done
