@@ -46,11 +46,13 @@ def opcode(line: str) -> str | None:
     return m.group(1) if m else None
 
 
-def lookup(text: str, names) -> dict:
+def call_graph(text: str):
+    """-> (computations, entry computation, {instruction: (computation, line)},
+    {called computation: [(caller computation, instruction name, line)]})."""
     comps = computations(text)
     entry = next((m.group(1) for m in re.finditer(r"^ENTRY %?([\w.\-]+) ", text, re.M)), None)
-    defined = {}  # instruction -> (computation, line)
-    callers = {}  # called computation -> [(caller computation, instruction name, line)]
+    defined = {}
+    callers = {}
     for comp, lines in comps.items():
         for line in lines[1:]:
             m = re.match(r"^\s*(?:ROOT )?%?([\w.\-]+) = ", line)
@@ -61,18 +63,30 @@ def lookup(text: str, names) -> dict:
                                      r"false_computation)=(\{[^}]*\}|%?[\w.\-]+)", line):
                 for c in called.strip("{}").replace("%", "").split(","):
                     callers.setdefault(c.strip(), []).append((comp, m.group(1), line.strip()))
+    return comps, entry, defined, callers
 
-    def chain(comp):
-        path, seen = [], set()
-        while comp != entry and comp in callers and comp not in seen:
-            seen.add(comp)
-            parent, inst, line = callers[comp][0]
-            trip = re.search(r'"known_trip_count":\{"n":"(\d+)"\}', line)
-            op = re.search(r'op_name="([^"]+)"', line)
-            path.append({"instruction": inst, "in": parent, "opcode": opcode(line),
-                         "trip_count": int(trip.group(1)) if trip else None, "op": op.group(1) if op else None})
-            comp = parent
-        return path[::-1]
+
+def chain(comp: str, entry: str, callers: dict) -> list:
+    """The ``while`` / ``conditional`` / ``call`` / ``fusion`` instructions from the entry computation to `comp`."""
+    path, seen = [], set()
+    while comp != entry and comp in callers and comp not in seen:
+        seen.add(comp)
+        parent, inst, line = callers[comp][0]
+        trip = re.search(r'"known_trip_count":\{"n":"(\d+)"\}', line)
+        op = re.search(r'op_name="([^"]+)"', line)
+        branch = re.search(r"(true|false)_computation=%?" + re.escape(comp) + r"\b", line)
+        listed = re.search(r"branch_computations=\{([^}]*)\}", line)  # index 0 is a boolean's false
+        names = [c.strip().lstrip("%") for c in listed.group(1).split(",")] if listed else []
+        where = branch.group(1) if branch else (names.index(comp) if comp in names else None)
+        path.append({"instruction": inst, "in": parent, "opcode": opcode(line),
+                     "trip_count": int(trip.group(1)) if trip else None, "op": op.group(1) if op else None,
+                     **({"branch": where} if where is not None else {})})
+        comp = parent
+    return path[::-1]
+
+
+def lookup(text: str, names) -> dict:
+    comps, entry, defined, callers = call_graph(text)
 
     underscored = {k.replace(".", "_"): k for k in defined}  # a trace may write '.' as '_'
     out = {}
@@ -92,7 +106,7 @@ def lookup(text: str, names) -> dict:
                 body_opcodes[op_code] = body_opcodes.get(op_code, 0) + 1
         out[name] = {"found": True, "name": key, "definition": line.split(", metadata=")[0][:600],
                      "op": op.group(1) if op else None, "fused_ops": fused_ops[:20 if not body_opcodes else 200],
-                     "body_opcodes": body_opcodes, "computation": comp, "chain": chain(comp)}
+                     "body_opcodes": body_opcodes, "computation": comp, "chain": chain(comp, entry, callers)}
     return out
 
 

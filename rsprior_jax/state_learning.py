@@ -110,12 +110,24 @@ def make_state_learning(
         # w_reg_sum * sum(k^2) in the differentiated loss, with w_reg_sum = 0, changed the updates in the last
         # bits (presumably XLA combining its gradient with w_reg's, 2 c k + 0 k), so the State-Net update adds the
         # w_reg_sum gradient itself (priors.add_kernel_sq_sum_grad); the branch priors sit behind a cond.
-        def branch_priors():
-            no_reg = {**weights, "w_reg": jnp.zeros_like(weights["w_reg"])}
+        # Checkpointed: differentiated behind a cond, its residuals (the pairwise differences, B^2 per prior and
+        # branch) would be outputs of both branches, and the untaken one writes them as zeros in every gradient
+        # step; rematerialised, the residuals are its inputs only, and the taken branch recomputes the rest.
+        @jax.checkpoint
+        def branch_priors_of(branches, branches_next, pair_arrays, no_reg):
             return sum(
-                priors.total_loss(priors.prior_losses(branches[k], branches_next[k], *pairs), no_reg, {})[0]
+                priors.total_loss(
+                    priors.prior_losses(branches[k], branches_next[k], *pair_arrays[:4], config.prior_kind,
+                                        *pair_arrays[4:]),
+                    no_reg,
+                    {},
+                )[0]
                 for k in branches
             )
+
+        def branch_priors():
+            no_reg = {**weights, "w_reg": jnp.zeros_like(weights["w_reg"])}
+            return branch_priors_of(branches, branches_next, pairs[:4] + pairs[5:], no_reg)
 
         zero = jnp.zeros((), jnp.float32)
         reg_sum = hypers["w_reg_sum"] * priors.kernel_sq_sum(p)

@@ -4,7 +4,7 @@
 step (``train``'s docstring says what each ``state_update_mode`` computes):
 
 * ``maybe_state_update`` ("map" / "vmap"): every due run updates at the end of the step on which it
-  fell due, behind a scalar ``lax.cond`` (any run due?);
+  fell due, behind a scalar test (any run due?; ``run_if``);
 * ``coalesced_state_update`` ("coalesce"): the waiting runs update together when
   ``schedule.coalesce_release`` says so.
 
@@ -145,7 +145,7 @@ def make_state_updates(
         """ "map" / "vmap": every due run updates at the end of the step on which it fell due."""
         due = due_runs(runs)
         vmapped = config.state_update_mode == "vmap"
-        return jax.lax.cond(jnp.any(due), lambda r: state_update_of(r, due, vmapped), lambda r: r, runs)
+        return run_if(jnp.any(due), lambda r: state_update_of(r, due, vmapped), runs)
 
     def coalesced_state_update(runs, held):
         """ "coalesce": the waiting runs' update when ``coalesce_release`` says so. `held` [R]: the runs that
@@ -158,11 +158,18 @@ def make_state_updates(
         eta = steps_to_due(runs.episodes, runs.next_state_update, runs.env_steps)
         release, wait = coalesce_release(due, held, runs.update_wait, later, eta, config.coalesce_wait_steps)
         runs = runs.replace(update_wait=wait)
-        return jax.lax.cond(
-            release, lambda r: state_update_of(r, due, True, config.coalesce_group), lambda r: r, runs
-        )
+        return run_if(release, lambda r: state_update_of(r, due, True, config.coalesce_group), runs)
 
     return StateUpdates(maybe_state_update=maybe_state_update, coalesced_state_update=coalesced_state_update)
+
+
+def run_if(pred, fn: Callable, x):
+    """``fn(x)`` where the scalar `pred` holds, else `x`, as a ``while`` loop of one trip or none rather than a
+    ``lax.cond``: a conditional's untaken branch copies into its outputs every value the taken one writes, here the
+    runs' State-Net variables and cached replay states (about 68 copies and 56 MB in each lockstep step of the
+    10-run default chunk on the GPU, and the loop then copied the conditional's outputs again), where a loop that
+    makes no trip leaves its carry in place. `fn` must return `x`'s structure, shapes and dtypes."""
+    return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.zeros_like(c[0]), fn(c[1])), (pred, x))[1]
 
 
 def grouped_steps(steps, runs, due, group: int, gates):

@@ -21,10 +21,11 @@ method's options (quantile tolerances, ``max_state_updates``, ``w_reg_sum``, ``w
 ``align_states``) are hyperparameters, 0 = off, and with all of them off the program computes exactly
 what the plain method does (tested bit for bit).
 
-The State-Net update sits behind a scalar ``lax.cond`` (any run due?), so it costs nothing
-on the steps where no run is due. When some run is due, ``state_update_mode="map"`` (the
-default) runs a per-run ``lax.cond`` inside a ``lax.map`` over runs, so only the due runs
-pay, one after another; ``"vmap"`` computes the update for every run at once and keeps it
+The State-Net update sits behind a scalar test (any run due?), a ``while`` loop of one trip or
+none (``state_updates.run_if``: an untaken ``lax.cond`` would copy the runs' State-Net variables and
+cached states in every step), so it costs nothing on the steps where no run is due. When some run
+is due, ``state_update_mode="map"`` runs a per-run ``lax.cond`` inside a ``lax.map`` over runs, so
+only the due runs pay, one after another; ``"vmap"`` computes the update for every run at once and keeps it
 for the due ones (one wide program; slower where runs fall due at different steps, since
 every run then computes every update: BENCHMARKS.md). A vmapped update computes the loss's optional
 parts (the quantile tolerances' sorts, the branch priors) only where some run asks for them: their

@@ -225,3 +225,21 @@ def test_grouped_steps_compute_the_due_runs_only(group, due):
     for g, w, k in zip(leaves(got), leaves(wide), leaves(kept)):
         np.testing.assert_array_equal(np.asarray(g)[mask], np.asarray(w)[mask])
         np.testing.assert_array_equal(np.asarray(g)[~mask], np.asarray(k)[~mask])
+
+
+def test_run_if_is_fn_or_identity():
+    """``state_updates.run_if``: `fn(x)` where the predicate holds, `x` itself where not (a loop of one trip or
+    none)."""
+    import jax
+    import jax.numpy as jnp
+
+    from rsprior_jax.state_updates import run_if
+
+    x = {"a": jnp.arange(6.0).reshape(2, 3), "n": jnp.array([1, 2], jnp.int32)}
+    fn = lambda v: {"a": v["a"] * 2.0 + 1.0, "n": v["n"] + 1}
+    f = jax.jit(lambda p, v: run_if(p, fn, v))
+    for pred, want in ((True, fn(x)), (False, x)):
+        got = f(jnp.asarray(pred), x)
+        for k in x:
+            assert got[k].dtype == x[k].dtype
+            assert jnp.array_equal(got[k], want[k])
