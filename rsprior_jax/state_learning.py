@@ -150,25 +150,23 @@ def make_state_learning(
         ``loss_and_fractions``; a vmap over runs passes the runs' ``gates`` unbatched (``vmap_over_runs``)."""
 
         def one(carry, k):
-            p, o = carry
+            p, o, _ = carry
             batch = sample_batch(replay, k)
-            (_, aux), grads = jax.value_and_grad(loss_and_fractions, has_aux=True)(
+            (_, (terms, fractions)), grads = jax.value_and_grad(loss_and_fractions, has_aux=True)(
                 p, batch, hypers, rep != "priors", gate
             )
             if rep == "priors":
                 grads = priors.add_kernel_sq_sum_grad(grads, p, hypers["w_reg_sum"])
             updates, o = tx.update(grads, o, p)
-            return (optax.apply_updates(p, updates), o), aux
+            # the last step's terms ride in the carry (only they are returned), not stacked over the steps: two
+            # arrays written per step (the fractions, for their mean), not eight
+            return (optax.apply_updates(p, updates), o, terms), fractions
 
-        (params, opt), (terms, fractions) = jax.lax.scan(
-            one, (params, opt), jax.random.split(key, config.state_update_steps)
+        no_terms = {k: jnp.zeros((), jnp.float32) for k in PRIOR_TERMS}
+        (params, opt, terms), fractions = jax.lax.scan(
+            one, (params, opt, no_terms), jax.random.split(key, config.state_update_steps)
         )
-        return (
-            params,
-            opt,
-            jax.tree_util.tree_map(lambda t: t[-1], terms),
-            jax.tree_util.tree_map(lambda f: jnp.mean(f, 0), fractions),
-        )
+        return params, opt, terms, jax.tree_util.tree_map(lambda f: jnp.mean(f, 0), fractions)
 
     return StateLearning(sample_batch, loss_and_fractions, loss, update_steps, gates)
 
