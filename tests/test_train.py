@@ -257,23 +257,23 @@ def test_branch_priors_rematerialised_give_the_gradient_of_the_plain_ones(monkey
     """The branch priors sit behind a cond inside the differentiated loss, checkpointed so that the untaken branch
     need not write their B^2 residuals as zeros in every gradient step: gated on, one gradient step gives the
     parameters of the same loss without the checkpoint (recomputed, the same values within float rounding)."""
-    hypers = {**C.hypers(), "w_branch": 0.5}
-    out = {}
-    for name in ("checkpoint", "plain", "off"):
-        if name == "plain":
-            monkeypatch.setattr(jax, "checkpoint", lambda f, *a, **k: f)
-        tr = make_train(C.preset("tiny", state_update_steps=1))
-        h = {k: jnp.broadcast_to(jnp.asarray(v, jnp.float32), (1,))
-             for k, v in (C.hypers() if name == "off" else hypers).items()}
-        runs = tr.init(jax.random.split(jax.random.PRNGKey(3), 1), h)
-        while int(np.asarray(runs.episodes).min()) < 4:
-            runs, _ = tr.chunk(runs)
-        args = jax.tree_util.tree_map(lambda x: x[0], (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers))
-        out[name] = jax.jit(tr.state_update)(*args)
-        text = str(jax.make_jaxpr(tr.state_update)(*args))
-        remat = "remat2[" in text or "checkpoint[" in text
-        assert remat == (name != "plain"), name  # the monkeypatch took effect
-        monkeypatch.undo()
+    config = C.preset("tiny", state_update_steps=1)
+    tr = make_train(config)
+    h = {k: jnp.broadcast_to(jnp.asarray(v, jnp.float32), (1,)) for k, v in {**C.hypers(), "w_branch": 0.5}.items()}
+    runs = tr.init(jax.random.split(jax.random.PRNGKey(3), 1), h)
+    while int(np.asarray(runs.episodes).min()) < 4:  # a replay with transitions to sample
+        runs, _ = tr.chunk(runs)
+    args = jax.tree_util.tree_map(lambda x: x[0], (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers))
+    off = (*args[:4], {**args[4], "w_branch": jnp.zeros((), jnp.float32)})
+
+    def update(trainer, a, remat):
+        text = str(jax.make_jaxpr(trainer.state_update)(*a))
+        assert ("remat2[" in text or "checkpoint[" in text) == remat
+        return jax.jit(trainer.state_update)(*a)
+
+    out = {"checkpoint": update(tr, args, True), "off": update(tr, off, True)}  # both branches are traced
+    monkeypatch.setattr(jax, "checkpoint", lambda f, *a, **k: f)
+    out["plain"] = update(make_train(config), args, False)
     for a, b in zip(jax.tree_util.tree_leaves(out["checkpoint"][0]), jax.tree_util.tree_leaves(out["plain"][0])):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(float(out["checkpoint"][2]["total"]), float(out["plain"][2]["total"]), rtol=1e-6)
