@@ -168,7 +168,8 @@ def run_if(pred, fn: Callable, x):
     ``lax.cond``: a conditional's untaken branch copies into its outputs every value the taken one writes, here the
     runs' State-Net variables and cached replay states (about 68 copies and 56 MB in each lockstep step of the
     10-run default chunk on the GPU, and the loop then copied the conditional's outputs again), where a loop that
-    makes no trip leaves its carry in place. `fn` must return `x`'s structure, shapes and dtypes."""
+    makes no trip has nothing to write (what XLA makes of it on the GPU: BENCHMARKS.md, the section on copies in the
+    training chunk). `fn` must return `x`'s structure, shapes and dtypes."""
     return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.zeros_like(c[0]), fn(c[1])), (pred, x))[1]
 
 
