@@ -114,20 +114,12 @@ def make_state_learning(
         # branch) would be outputs of both branches, and the untaken one writes them as zeros in every gradient
         # step; rematerialised, the residuals are its inputs only, and the taken branch recomputes the rest.
         @jax.checkpoint
-        def branch_priors_of(branches, branches_next, pair_arrays, no_reg):
-            return sum(
-                priors.total_loss(
-                    priors.prior_losses(branches[k], branches_next[k], *pair_arrays[:4], config.prior_kind,
-                                        *pair_arrays[4:]),
-                    no_reg,
-                    {},
-                )[0]
-                for k in branches
-            )
-
         def branch_priors():
             no_reg = {**weights, "w_reg": jnp.zeros_like(weights["w_reg"])}
-            return branch_priors_of(branches, branches_next, pairs[:4] + pairs[5:], no_reg)
+            return sum(
+                priors.total_loss(priors.prior_losses(branches[k], branches_next[k], *pairs), no_reg, {})[0]
+                for k in branches
+            )
 
         zero = jnp.zeros((), jnp.float32)
         reg_sum = hypers["w_reg_sum"] * priors.kernel_sq_sum(p)
