@@ -1,16 +1,25 @@
 #!/usr/bin/env bash
-# One GPU: `make train SEEDS=10` (the default preset, env1; PRESET, SEEDS: others), twice back to back, each timed
-# by /usr/bin/time: cold (an empty compile cache of its own) and warm (the first one's cache). EXTRA: more arguments for train
-# (e.g. "--set state_update_mode=map conv_impl=lax", the defaults before 2026-12-22). Logs and each run's eval.json
-# and metrics.csv are archived as $OUT/train.tgz; the two runs' results say whether the same command repeats.
+# One GPU: `make train SEEDS=10` (the default preset, env1; PRESET, SEEDS: others), back to back, each timed by
+# /usr/bin/time, each output line stamped with the seconds since its process started (experiments/stamp.py): RUNS
+# (default "cold warm") names the runs in order; a cold run gets an empty compile cache of its own, a warm one the
+# last cold run's cache. EXTRA: more arguments for train (e.g. "--set state_update_mode=map conv_impl=lax", the
+# defaults before 2026-12-22); PKG: another copy of the package to run (its folder goes first on PYTHONPATH); TAG: the
+# archive's name (default train). Logs and each run's eval.json and metrics.csv are archived as $OUT/$TAG.tgz; runs
+# that train to the end say whether the same command repeats.
 set -u
-source "$(dirname "$0")/gpu_start.sh"
-gpu_start train
-export RSPRIOR_JAX_CACHE=$(mktemp -d)  # cold: nothing compiled yet in this cache
-for run in cold warm; do
-  /usr/bin/time -f "wall %e s" timeout "${LIMIT_TRAIN:-280}" python -m rsprior_jax train --env env1 \
-    --preset "${PRESET:-default}" --seeds "${SEEDS:-10}" --out "/tmp/train_$run" --overwrite ${EXTRA:-} > "$OUT/train_$run.log" 2>&1
-  tail -n 1 "$OUT/train_$run.log"
-  cp "/tmp/train_$run/eval.json" "$OUT/eval_$run.json" 2>/dev/null
-  cp "/tmp/train_$run/metrics.csv" "$OUT/metrics_$run.csv" 2>/dev/null
+here=$(cd "$(dirname "$0")" && pwd)
+source "$here/gpu_start.sh"
+gpu_start "${TAG:-train}"
+[ -n "${PKG:-}" ] && export PYTHONPATH="$PKG:${PYTHONPATH:-}"
+python -c "import rsprior_jax, sys; print('package', rsprior_jax.__file__)" | tee "$OUT/package.txt"
+i=0
+for run in ${RUNS:-cold warm}; do
+  i=$((i + 1))
+  [ "$run" = cold ] && export RSPRIOR_JAX_CACHE=$(mktemp -d)  # cold: nothing compiled yet in this cache
+  /usr/bin/time -f "wall %e s" python "$here/stamp.py" timeout "${LIMIT_TRAIN:-280}" python -m rsprior_jax train \
+    --env env1 --preset "${PRESET:-default}" --seeds "${SEEDS:-10}" --out "/tmp/train_$i" --overwrite ${EXTRA:-} \
+    > "$OUT/train_${i}_$run.log" 2>&1
+  tail -n 1 "$OUT/train_${i}_$run.log"
+  cp "/tmp/train_$i/eval.json" "$OUT/eval_${i}_$run.json" 2>/dev/null
+  cp "/tmp/train_$i/metrics.csv" "$OUT/metrics_${i}_$run.csv" 2>/dev/null
 done
