@@ -3,14 +3,15 @@
 # /usr/bin/time, each output line stamped with the seconds since its process started (experiments/stamp.py): RUNS
 # (default "cold warm") names the runs in order; a cold run gets an empty compile cache of its own, a warm one the
 # last cold run's cache. EXTRA: more arguments for train (e.g. "--set state_update_mode=map conv_impl=lax", the
-# defaults before 2026-12-22); PKG: another copy of the package to run (its folder goes first on PYTHONPATH); TAG: the
+# defaults before 2026-12-22); PKG: a folder holding another copy of the package (rsprior_jax/) to run, from that folder; TAG: the
 # archive's name (default train). Logs and each run's eval.json and metrics.csv are archived as $OUT/$TAG.tgz; runs
 # that train to the end say whether the same command repeats.
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 source "$here/gpu_start.sh"
 gpu_start "${TAG:-train}"
-[ -n "${PKG:-}" ] && export PYTHONPATH="$PKG:${PYTHONPATH:-}"
+# python -m puts the working folder first on sys.path, so a PKG run starts in PKG
+[ -n "${PKG:-}" ] && export PYTHONPATH="$PKG:${PYTHONPATH:-}" && cd "$PKG"
 python -c "import rsprior_jax, sys; print('package', rsprior_jax.__file__)" | tee "$OUT/package.txt"
 i=0
 for run in ${RUNS:-cold warm}; do

@@ -65,10 +65,10 @@ def _explore(env, n, key):
         raise ValueError(f"the probe set needs at least 1 observation, got n={n}.")
     walks = min(PROBE_ENVS, n)
     kept = math.ceil(n / walks)
-    k_reset, k_act, k_perm = jax.random.split(key, 3)
 
     @jax.jit
-    def explore(k_reset, k_act):
+    def explore(key):  # one program: the keys, the walks, the shuffle and its gathers (no eager op compiles)
+        k_reset, k_act, k_perm = jax.random.split(key, 3)
         states = jax.vmap(env.reset)(jax.random.split(k_reset, walks))
 
         def record(es):
@@ -86,11 +86,11 @@ def _explore(env, n, key):
             return es, record(es)
 
         _, out = jax.lax.scan(walk, states, jax.random.split(k_act, kept))
-        return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:]), out)  # [kept * walks, ...]
+        order = jax.random.permutation(k_perm, kept * walks)[:n]
+        return jax.tree_util.tree_map(lambda x: x.reshape(-1, *x.shape[2:])[order], out)  # [n, ...]
 
-    out = explore(k_reset, k_act)
-    order = jax.random.permutation(k_perm, kept * walks)[:n]
-    return {k: np.asarray(v[order]).astype(np.float32 if k != "camera" else np.uint8) for k, v in out.items()}
+    out = explore(key)
+    return {k: np.asarray(v).astype(np.float32 if k != "camera" else np.uint8) for k, v in out.items()}
 
 
 def ridge_probe_r2(states, targets, lam, split):

@@ -1,6 +1,7 @@
-"""A trainer's chunk and evaluation compiled ahead, each in a thread of its own, while the caller compiles and runs
-``init``: XLA compiles without holding the GIL, so on a machine with cores to spare a cold start waits for about the
-longest of the three compiles rather than their sum (the evaluation's is otherwise paid after the last chunk).
+"""A trainer's chunk, ``init`` and evaluation compiled ahead, each in a thread of its own, while the caller makes the
+probe set: XLA compiles without holding the GIL, so on a machine with cores to spare a cold start waits for about the
+longest of the compiles rather than their sum (the evaluation's is otherwise paid after the last chunk, and ``init``'s
+after the probe set).
 
 The executables are those ``jax.jit`` would build for the same arguments (the same lowering; the persistent compile
 cache serves both), and ``Trainer.chunk`` keeps its shapes and dtypes from one chunk to the next, so the chunk's
@@ -42,6 +43,7 @@ class Compiling:
 @dataclasses.dataclass(frozen=True)
 class Ahead:
     chunk: Compiling  # get() -> the compiled ``trainer.chunk`` (runs -> runs, metrics)
+    init: Compiling  # get() -> the compiled ``trainer.init`` (keys, hypers -> runs)
     evaluate: Compiling  # get() -> the compiled ``trainer.evaluate`` (runs, key -> evaluation)
 
 
@@ -61,7 +63,8 @@ def chunk_ahead(chunk, init, init_args, sharding=None) -> Compiling:
 
 
 def compile_ahead(trainer, init_args, eval_key) -> Ahead:
-    """Start compiling `trainer`'s chunk and evaluation for the runs ``trainer.init(*init_args)`` makes and a key like
-    `eval_key`."""
+    """Start compiling `trainer`'s chunk (first: the longest), its ``init`` for `init_args` and its evaluation for the
+    runs ``trainer.init(*init_args)`` makes and a key like `eval_key`."""
     runs = _runs_of(trainer.init, init_args)
-    return Ahead(Compiling("chunk", trainer.chunk, runs), Compiling("evaluate", trainer.evaluate, runs, eval_key))
+    return Ahead(Compiling("chunk", trainer.chunk, runs), Compiling("init", trainer.init, *init_args),
+                 Compiling("evaluate", trainer.evaluate, runs, eval_key))

@@ -95,7 +95,8 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
 def _start(config, hypers, out, seed, resume, overwrite, stop, log):
     """Check everything, then make the folder and the runs -> (config, hypers, seed, trainer, runs, rows, timing,
     start, ahead), or None if a stop came first. Nothing is written or deleted before every check has passed.
-    `ahead`: the chunk and the evaluation, compiling in threads of their own while ``init`` compiles here."""
+    `ahead`: the chunk, ``init`` and the evaluation, compiling in threads of their own while the probe set is made
+    here."""
     import orbax.checkpoint as ocp
 
     rundir.check_folder(out, resume, overwrite)
@@ -131,7 +132,7 @@ def _start(config, hypers, out, seed, resume, overwrite, stop, log):
         args = init_args(config, hypers, seed)
         ahead = compile_ahead(trainer, args, _eval_key(seed))
         trainer.chunk.ready()  # the probe set explored while the chunk compiles (it compiles from its shapes)
-        runs = trainer.init(*args)
+        runs = ahead.init.get()(*args)
         if start:
             abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, runs)
             runs = rundir.restore_checkpoint(reader, start, abstract, ckpt_dir)

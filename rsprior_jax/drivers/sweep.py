@@ -62,7 +62,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from rsprior_jax import config as C
 from rsprior_jax.bound_jit import BoundJit
-from rsprior_jax.drivers.ahead import chunk_ahead
+from rsprior_jax.drivers.ahead import Compiling, chunk_ahead
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import MEMORY_FACTOR, device_budget_bytes, state_bytes
 from rsprior_jax.drivers.sweep_grid import grid_points, parse_grid, parse_points, point_label
@@ -269,9 +269,13 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
         return write_report(sweep, out) if lead else []
     trainer = make_train(sweep.config.replace(num_seeds=chunk_size // D))
     init, chunk_fn = _compiled(trainer, mesh)
-    # The chunk compiles in a thread of its own while the first chunk's init compiles and runs (drivers/ahead.py).
+    # The chunk and init compile in threads of their own while the probe set is made (drivers/ahead.py).
     padded = lambda members: members + [members[-1]] * (chunk_size - len(members))  # noqa: E731  (one compiled shape)
-    ahead = chunk_ahead(chunk_fn, init, sweep.init_args(padded(chunks[0])), NamedSharding(mesh, P("runs")))
+    sharding = NamedSharding(mesh, P("runs"))
+    first_args = sweep.init_args(padded(chunks[0]))
+    ahead = chunk_ahead(chunk_fn, init, first_args, sharding)
+    init_ahead = Compiling("init", init, *jax.tree_util.tree_map(
+        lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding), first_args))
     chunk_fn.ready()  # the probe set explored while the chunk compiles (it compiles from its shapes)
     limit = chunk_limit(sweep.config, trainer.env.config.max_steps)
     manager = ocp.CheckpointManager(os.path.abspath(os.path.join(out, "inflight")),
@@ -304,7 +308,7 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                 else:
                     log(f"continuing the interrupted chunk of runs {members[0]}..{members[-1]} at chunk step {steps}")
         if runs is None:
-            runs = init(*args)
+            runs = init_ahead.get()(*args)
         result = run_chunks(lambda r: ahead.get()(r), runs, should_stop=stopping, signals=False, start=steps,
                             limit=limit, done=budget_reached(sweep.config.episodes, _to_host))
         runs = result.runs
