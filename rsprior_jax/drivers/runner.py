@@ -173,11 +173,12 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
     bar = tqdm(total=config.episodes, initial=int(np.asarray(runs.episodes).min()), desc=f"{config.env} episodes",
                disable=not progress, unit="ep", dynamic_ncols=True)
 
-    def save(step, runs):
+    def save(step, runs, wait=True):
         if step in manager.all_steps():  # already saved (a timed save on the last chunk, or a resumed finished run)
             return
-        manager.save(step, args=ocp.args.StandardSave(runs), force=True)
-        manager.wait_until_finished()
+        manager.save(step, args=ocp.args.StandardSave(runs), force=True)  # the arrays are read before it returns
+        if wait:
+            manager.wait_until_finished()
 
     def on_chunk(chunk, runs, m, seconds):
         fault = _check_finite(chunk, m, runs)
@@ -219,14 +220,21 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
             f"signal {stop.signal}" if stop.signal is not None else "stop request"
         log(f"stopped at chunk {chunk} ({why}); continue with --resume {out}")
         return {"stopped": True, "chunk": chunk}
-    save(chunk, runs)
-    ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), ahead.evaluate.get()(runs, _eval_key(seed)))
-    summary = rundir.summarize_log(log_arrays, n)
-    summary.update(ev)
-    summary["eval_success_mean"] = float(np.mean(ev["eval_success"]))
-    summary["eval_crash_mean"] = float(np.mean(ev["eval_crash"]))
-    summary["aggregates"] = rundir.seed_aggregates(summary)  # mean, IQM, 95% CI over seeds; per-seed values kept
+    # The last checkpoint (the whole RunState, replay included: 6 GB for the default preset's 10 runs) is written in
+    # orbax's thread while the evaluation, the aggregates and the curves are made; eval.json, which marks a finished
+    # run, is written once the checkpoint is complete.
+    save(chunk, runs, wait=False)
+    try:
+        ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), ahead.evaluate.get()(runs, _eval_key(seed)))
+        summary = rundir.summarize_log(log_arrays, n)
+        summary.update(ev)
+        summary["eval_success_mean"] = float(np.mean(ev["eval_success"]))
+        summary["eval_crash_mean"] = float(np.mean(ev["eval_crash"]))
+        summary["aggregates"] = rundir.seed_aggregates(summary)  # mean, IQM, 95% CI over seeds; per-seed values kept
+        from rsprior_jax.drivers.plots import learning_curves
+        learning_curves(log_arrays, n, os.path.join(out, "curves.png"),
+                        title=f"{config.env} ({config.representation})")
+    finally:
+        manager.wait_until_finished()
     atomic_write(os.path.join(out, "eval.json"), json.dumps(summary, indent=2))
-    from rsprior_jax.drivers.plots import learning_curves
-    learning_curves(log_arrays, n, os.path.join(out, "curves.png"), title=f"{config.env} ({config.representation})")
     return summary
