@@ -84,6 +84,22 @@ def test_interrupted_and_resumed_run_matches_uninterrupted(finished_run, tmp_pat
     assert _read(os.path.join(part, "episodes.csv")) == _read(os.path.join(out, "episodes.csv"))
 
 
+def test_a_finished_runs_last_checkpoint_holds_an_empty_replay_and_a_stopped_ones_its_replay(finished_run, tmp_path):
+    from rsprior_jax import rundir
+
+    out, summary = finished_run
+    _, runs, _, _, _ = rundir.load_run(out)
+    assert np.all(np.asarray(runs.replay.count) == 0) and np.all(np.asarray(runs.replay.head) == 0)
+    assert all(not np.any(np.asarray(x)) for x in jax.tree_util.tree_leaves(runs.replay.data))
+    assert np.all(np.asarray(runs.episodes) == TINY["episodes"]) and np.any(np.asarray(runs.q_updates) > 0)
+    again = runner.train(None, None, out, resume=True, progress=False, log=lambda *_: None)  # trains nothing
+    assert again["eval_success"] == summary["eval_success"] and again["episodes"] == summary["episodes"]
+    part = str(tmp_path / "stopped")
+    runner.train(_tiny(), C.hypers(), part, seed=3, progress=False, max_chunks=3, log=lambda *_: None)
+    _, runs, _, _, _ = rundir.load_run(part)
+    assert np.all(np.asarray(runs.replay.count) > 0)  # kept for --resume
+
+
 def test_non_empty_folder_needs_resume_or_overwrite(finished_run):
     out, _ = finished_run
     with pytest.raises(runner.TrainingError, match="--resume.*--overwrite"):

@@ -7,6 +7,7 @@ stopping. At the end it runs the greedy evaluation and writes the learning curve
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 
@@ -24,6 +25,12 @@ from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.train import DIAGNOSTICS, PRIOR_TERMS, init_args, make_train
 
 __all__ = ["train", "TrainingError", "METRIC_COLUMNS", "TIMING_COLUMNS"]
+
+
+@functools.partial(jax.jit, donate_argnums=0)
+def _emptied(replay):
+    """An empty replay (head = count = 0, zeros: ``buffer.init``'s) in place of `replay` (donated)."""
+    return jax.tree_util.tree_map(jnp.zeros_like, replay)
 
 
 def _row(chunk, runs, m, num_envs) -> dict:
@@ -85,7 +92,9 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
     ``max_chunks`` stops early (after saving a checkpoint), as an interruption would; so does
     ``should_stop()`` returning True after a chunk (a caller's own stop request, e.g. a signal
     that came before this function took over SIGINT/SIGTERM).
-    ``keep_checkpoints`` is how many checkpoints stay on disk (each holds the replay).
+    ``keep_checkpoints`` is how many checkpoints stay on disk. Each holds the replay, except the last one of a
+    finished run: a finished run trains no more and no reader of it (analysis, export, the reproduction) uses its
+    replay, so it is emptied first (as ``buffer.init`` makes it; 6 GB less to write for 10 runs of the default preset).
     """
     with StopSignals() as stop:
         return _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_every_s, max_chunks, log,
@@ -223,6 +232,7 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
     # The last checkpoint (the whole RunState, replay included: 6 GB for the default preset's 10 runs) is written in
     # orbax's thread while the evaluation, the aggregates and the curves are made; eval.json, which marks a finished
     # run, is written once the checkpoint is complete.
+    runs = runs.replace(replay=_emptied(runs.replay))  # finished: the replay is needed no more (see ``train``)
     save(chunk, runs, wait=False)
     try:
         ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), ahead.evaluate.get()(runs, _eval_key(seed)))
