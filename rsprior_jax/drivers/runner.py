@@ -229,10 +229,10 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
             f"signal {stop.signal}" if stop.signal is not None else "stop request"
         log(f"stopped at chunk {chunk} ({why}); continue with --resume {out}")
         return {"stopped": True, "chunk": chunk}
-    # The last checkpoint (the whole RunState, replay included: 6 GB for the default preset's 10 runs) is written in
-    # orbax's thread while the evaluation, the aggregates and the curves are made; eval.json, which marks a finished
-    # run, is written once the checkpoint is complete.
-    runs = runs.replace(replay=_emptied(runs.replay))  # finished: the replay is needed no more (see ``train``)
+    # Finished: the replay is needed no more (see ``train``), and the last checkpoint, the runs with it emptied, is
+    # written in orbax's thread while the evaluation, the aggregates and the curves are made; eval.json, which marks a
+    # finished run, is written once the checkpoint is complete.
+    runs = runs.replace(replay=_emptied(runs.replay))
     save(chunk, runs, wait=False)
     try:
         ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), ahead.evaluate.get()(runs, _eval_key(seed)))
