@@ -47,19 +47,23 @@ class Ahead:
     evaluate: Compiling  # get() -> the compiled ``trainer.evaluate`` (runs, key -> evaluation)
 
 
+def _placed(tree, sharding):
+    """`tree`'s shapes and dtypes (``jax.ShapeDtypeStruct`` leaves), every leaf placed by `sharding`."""
+    return jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), tree)
+
+
 def _runs_of(init, init_args, sharding=None):
     """The shapes of the runs ``init(*init_args)`` makes (``jax.eval_shape``: nothing is computed), every leaf placed
     by `sharding` where given."""
     runs = jax.eval_shape(init, *init_args)
-    if sharding is not None:
-        runs = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), runs)
-    return runs
+    return runs if sharding is None else _placed(runs, sharding)
 
 
-def chunk_ahead(chunk, init, init_args, sharding=None) -> Compiling:
-    """Start compiling `chunk` for the runs ``init(*init_args)`` makes (placed by `sharding` where given, as a sweep
-    shards its runs over the device mesh)."""
-    return Compiling("chunk", chunk, _runs_of(init, init_args, sharding))
+def chunk_ahead(chunk, init, init_args, sharding=None) -> tuple[Compiling, Compiling]:
+    """Start compiling `chunk` for the runs ``init(*init_args)`` makes and `init` for `init_args`, both placed by
+    `sharding` where given (as a sweep shards its runs over the device mesh) -> (chunk, init)."""
+    args = init_args if sharding is None else _placed(init_args, sharding)
+    return Compiling("chunk", chunk, _runs_of(init, init_args, sharding)), Compiling("init", init, *args)
 
 
 def compile_ahead(trainer, init_args, eval_key) -> Ahead:
