@@ -204,3 +204,55 @@ def test_trainer_bootstraps_through_truncation(monkeypatch):
     sampled = np.concatenate([t.ravel() for t in seen])
     assert sampled.sum() <= cfg.num_envs * cfg.updates_per_step, sampled.sum()
     assert float(metrics["td_updates"].sum()) == cfg.updates_per_step
+
+
+@pytest.mark.parametrize("representation", ["priors", "end_to_end"])
+def test_the_loop_of_ddqn_steps_is_the_steps_one_after_another(representation):
+    """``QLearning.updates`` (one ``lax.scan``, as the chunk runs a lockstep step's ``updates_per_step`` steps) gives
+    what ``update`` called once per key gives, within float rounding (XLA fuses the unrolled steps into each other,
+    so a few sums round in another order: 2e-7 relative after three steps on this CPU, up to 1.3e-6 absolute where
+    Adam divides a near-zero gradient by its near-zero scale, against steps of up to lr = 1e-3), on a replay of random
+    transitions; end_to_end's steps also move the State-Net. With one step per lockstep step (the tiny preset) the
+    runs are bit for bit those of before the loop (tests/test_refactor_identity.py)."""
+    from rsprior_jax import config as C
+    from rsprior_jax.train import init_args, make_train
+
+    cfg = C.preset("tiny", num_seeds=2, representation=representation)
+    trainer = make_train(cfg)
+    runs = trainer.init(*init_args(cfg, C.hypers(), 0))
+    data = runs.replay.data
+    leaves, tree = jax.tree_util.tree_flatten(data)
+    keys = jax.random.split(jax.random.PRNGKey(3), len(leaves))
+
+    def random_like(x, k):
+        if x.dtype == jnp.bool_:
+            return jax.random.bernoulli(k, 0.2, x.shape)
+        if jnp.issubdtype(x.dtype, jnp.integer):
+            return jax.random.randint(k, x.shape, 0, 3).astype(x.dtype)  # actions 0..2, targets 0
+        return jax.random.uniform(k, x.shape, x.dtype, 0.0, 1.0)
+
+    data = jax.tree_util.tree_unflatten(tree, [random_like(x, k) for x, k in zip(leaves, keys)])
+    full = jnp.full_like(runs.replay.count, cfg.buffer_capacity)
+    runs = runs.replace(replay=runs.replay.replace(data=data, count=full))
+    ql, n = trainer.q_learning, 3
+
+    def one_after_another(run, key):
+        total = 0.0
+        for k in jax.random.split(key, n):
+            run, loss, active = ql.update(run, k)
+            total = total + loss
+        return run, total, active
+
+    keys = jax.random.split(jax.random.PRNGKey(7), cfg.num_seeds)
+    looped = jax.jit(jax.vmap(lambda r, k: ql.updates(r, k, n)))(runs, keys)
+    stepped = jax.jit(jax.vmap(one_after_another))(runs, keys)
+    assert bool(jnp.all(looped[2])) and np.all(np.asarray(looped[0].q_updates) == n)
+    moved = np.asarray(jax.tree_util.tree_leaves(looped[0].q_params)[0]) != np.asarray(
+        jax.tree_util.tree_leaves(runs.q_params)[0])
+    assert moved.any()
+    for a, b in zip(jax.tree_util.tree_leaves(looped), jax.tree_util.tree_leaves(stepped)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)  # 1% of one step's size
+    if representation == "end_to_end":
+        s_moved = [np.any(np.asarray(a) != np.asarray(b)) for a, b in
+                   zip(jax.tree_util.tree_leaves(looped[0].s_params), jax.tree_util.tree_leaves(runs.s_params))]
+        assert any(s_moved)
