@@ -23,7 +23,6 @@ from rsprior_jax.config import TrainConfig
 class QLearning:
     td_loss: Callable  # (params, target_params, batch, hypers, use_cache=True) -> TD loss
     update: Callable  # (run, key, go=None) -> (run, loss, active): one DDQN gradient step of a train.RunState
-    updates: Callable  # (run, key, n, go=None) -> (run, loss sum, active): n steps in a row, as one loop
 
 
 def make_q_learning(
@@ -90,22 +89,4 @@ def make_q_learning(
             run = run.replace(q_params=new_params, q_target=new_target)
         return run.replace(q_opt=opt, q_updates=n_updates), jnp.where(active, loss, 0.0), active
 
-    # The fields a step writes; a loop over steps carries only these, and reads the rest (the replay) as it is.
-    written = ("q_params", "q_target", "q_opt", "q_updates") + (("s_params", "s_target") if rep == "end_to_end" else ())
-
-    def updates(run, key, n, go=None):
-        """``n`` DDQN steps in a row, the i-th with the i-th of ``jax.random.split(key, n)``: the same steps as ``n``
-        calls of ``update``, as one ``lax.scan`` (one copy of the step in the program, not ``n``). Returns the run,
-        the sum of the steps' losses (added in their order) and whether the steps were taken (the same for all
-        ``n``: it reads nothing a step writes)."""
-
-        def step(carry, k):
-            done, loss_sum = carry
-            new, loss, active = update(run.replace(**done), k, go)
-            return ({f: getattr(new, f) for f in written}, loss_sum + loss), active
-
-        init = ({f: getattr(run, f) for f in written}, jnp.zeros((), jnp.float32))
-        (done, loss_sum), active = jax.lax.scan(step, init, jax.random.split(key, n))
-        return run.replace(**done), loss_sum, active[-1]
-
-    return QLearning(td_loss=td_loss, update=update, updates=updates)
+    return QLearning(td_loss=td_loss, update=update)

@@ -67,7 +67,7 @@ from rsprior_jax.bound_jit import BoundJit
 from rsprior_jax.config import STATE_UPDATED, TrainConfig
 from rsprior_jax.envs import EnvState, NavEnv, make
 from rsprior_jax.networks import Decoder, QNet, StateNet, pose_features
-from rsprior_jax.q_learning import QLearning, make_q_learning
+from rsprior_jax.q_learning import make_q_learning
 from rsprior_jax.sim.sensors import LIDAR_MAX_RANGE
 from rsprior_jax.state_learning import PRIOR_TERMS
 from rsprior_jax.state_updates import make_state_updates
@@ -132,7 +132,6 @@ class Trainer:
     state_update_gates: Callable  # (hypers of one run or [R] runs) -> the gate of state_update (StateLearning.gates)
     refresh_features: Callable  # (s_params, replay) -> {"feat", "next_feat"}: one run's cached states recomputed
     probe_scores: Callable = None  # RunState [R] -> {probe_r2_*: [R]}: the probe R^2 of any representation, now
-    q_learning: QLearning = None  # one run's DDQN steps (the chunk vmaps them)
 
 
 def make_train(config: TrainConfig) -> Trainer:
@@ -315,14 +314,17 @@ def make_train(config: TrainConfig) -> Trainer:
         episodes = jnp.minimum(run.episodes + jnp.sum(done), config.episodes)
         steps = run.env_steps + (1 if go is None else go.astype(jnp.int32))  # a waiting run's env did not step
         run = run.replace(env=new, replay=replay, key=key, env_steps=steps, episode_log=log, episodes=episodes)
-        run, td_loss_sum, active = q_learning.updates(run, k_q, config.updates_per_step, go)
+        losses = []
+        for k in jax.random.split(k_q, config.updates_per_step):
+            run, loss, active = q_learning.update(run, k, go)
+            losses.append(loss)
         rec = record.astype(jnp.float32)
         metrics = {
             "episodes_done": jnp.sum(rec),
             "return_sum": jnp.sum(rec * values["return"]),
             "reached_sum": jnp.sum(rec * values["reached"]),
             "crashed_sum": jnp.sum(rec * values["crashed"]),
-            "td_loss_sum": td_loss_sum,
+            "td_loss_sum": sum(losses),
             "td_updates": active.astype(jnp.float32) * config.updates_per_step,
         }
         return run, metrics
@@ -403,5 +405,4 @@ def make_train(config: TrainConfig) -> Trainer:
         state_update_gates=learning.gates,
         refresh_features=refresh_features,
         probe_scores=lambda runs: probe_scores(runs.s_params, diagnose.probe_arrays()),
-        q_learning=q_learning,
     )
