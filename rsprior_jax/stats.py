@@ -1,8 +1,8 @@
 """Aggregates over seeds with their uncertainty, and the verdict rule for claims.
 
-Host-side leaf (NumPy + rliable; never imported by training). Every reported result is a
-set of per-seed values (one number per run: success over the last 100 episodes, crash
-ratio, a correlation, a component count...). This module turns them into
+Host-side leaf (NumPy + rliable, imported on first use; the training program never imports it). Every
+reported result is a set of per-seed values (one number per run: success over the last 100 episodes,
+crash ratio, a correlation, a component count...). This module turns them into
 
 - the mean and the interquartile mean (IQM, the 25% trimmed mean of Agarwal et al.,
   NeurIPS 2021) with 95% stratified-bootstrap confidence intervals (`summarize_seeds`),
@@ -56,6 +56,11 @@ class _Rliable:
 
 
 _rly = _Rliable()
+
+
+def preload() -> None:
+    """Import rliable now (a trainer calls it in a thread while it trains, so that its end need not wait for it)."""
+    _rly.metrics
 
 DEFAULT_REPS = 2000
 """Bootstrap resamples. rliable's papers use 50,000; 2,000 keeps a 17-experiment report to

@@ -10,13 +10,14 @@ from __future__ import annotations
 import functools
 import json
 import os
+import threading
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from rsprior_jax import config as C
-from rsprior_jax import rundir
+from rsprior_jax import rundir, stats
 from rsprior_jax.drivers.ahead import compile_ahead
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import check_fits
@@ -189,7 +190,13 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
         if wait:
             manager.wait_until_finished()
 
+    preload = threading.Thread(target=stats.preload, name="rliable import", daemon=True)
+
     def on_chunk(chunk, runs, m, seconds):
+        if preload.ident is None:  # not started yet
+            # rliable, which only the end of a finished run needs, is imported while the device trains (after the
+            # first chunk, when every program is traced: the tracing threads need the GIL before it).
+            preload.start()
         fault = _check_finite(chunk, m, runs)
         if fault:
             atomic_write(metrics_csv, csv_text(METRIC_COLUMNS, rows))
@@ -232,18 +239,25 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
     # Finished: the replay is needed no more (see ``train``), and the last checkpoint, the runs with it emptied, is
     # written in orbax's thread while the evaluation, the aggregates and the curves are made; eval.json, which marks a
     # finished run, is written once the checkpoint is complete.
+    # The evaluation is dispatched first: the host makes the episode log's statistics and the curves while the device
+    # plays its episodes.
     runs = runs.replace(replay=_emptied(runs.replay))
+    log(f"final evaluation: {config.eval_episodes} greedy episodes per run; seed statistics, learning curves")
+    evaluation = ahead.evaluate.get()(runs, _eval_key(seed))
     save(chunk, runs, wait=False)
     try:
-        ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), ahead.evaluate.get()(runs, _eval_key(seed)))
         summary = rundir.summarize_log(log_arrays, n)
-        summary.update(ev)
-        summary["eval_success_mean"] = float(np.mean(ev["eval_success"]))
-        summary["eval_crash_mean"] = float(np.mean(ev["eval_crash"]))
-        summary["aggregates"] = rundir.seed_aggregates(summary)  # mean, IQM, 95% CI over seeds; per-seed values kept
+        on_log = [k for k in rundir.AGGREGATED if k in summary]
+        aggregates = rundir.seed_aggregates(summary, keys=on_log)  # mean, IQM, 95% CI over seeds; per-seed kept
         from rsprior_jax.drivers.plots import learning_curves
         learning_curves(log_arrays, n, os.path.join(out, "curves.png"),
                         title=f"{config.env} ({config.representation})")
+        ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), evaluation)
+        summary.update(ev)
+        summary["eval_success_mean"] = float(np.mean(ev["eval_success"]))
+        summary["eval_crash_mean"] = float(np.mean(ev["eval_crash"]))
+        aggregates.update(rundir.seed_aggregates(summary, keys=[k for k in rundir.AGGREGATED if k not in on_log]))
+        summary["aggregates"] = {k: aggregates[k] for k in rundir.AGGREGATED}
     finally:
         manager.wait_until_finished()
     atomic_write(os.path.join(out, "eval.json"), json.dumps(summary, indent=2))
