@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from rsprior_jax import config as C
+from rsprior_jax import rundir
 from rsprior_jax.drivers import experiments as X
 from rsprior_jax.drivers import runner
 from rsprior_jax.train import PRIOR_TERMS, make_train
@@ -44,6 +45,17 @@ def test_run_folder_is_complete(finished_run):
     assert summary["episodes"] == [TINY["episodes"]] * 2
     ev = json.load(open(os.path.join(out, "eval.json")))
     assert 0.0 <= ev["eval_success_mean"] <= 1.0 and len(ev["eval_success"]) == 2
+
+
+def test_the_seed_aggregates_are_those_of_the_per_seed_values(finished_run):
+    """The statistics of the episode log are made while the evaluation plays, the evaluation's after it: eval.json's
+    aggregates are still ``seed_aggregates`` of its own per-seed values, in ``AGGREGATED``'s order."""
+    out, summary = finished_run
+    ev = json.load(open(os.path.join(out, "eval.json")))
+    assert list(ev["aggregates"]) == list(rundir.AGGREGATED)
+    again = json.loads(json.dumps(rundir.seed_aggregates(ev)))
+    assert ev["aggregates"] == again
+    assert ev["aggregates"]["eval_success"]["per_seed"] == ev["eval_success"]
 
 
 def test_episode_log_is_consistent(finished_run):
