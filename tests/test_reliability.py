@@ -121,3 +121,21 @@ def test_a_callers_stop_request_stops_after_a_chunk_with_a_checkpoint(tmp_path):
     assert summary == {"stopped": True, "chunk": 1}
     assert any("stopped at chunk 1 (stop request)" in line for line in lines)
     assert [d for d in os.listdir(out / "checkpoints") if d.isdigit()] == ["1"]
+
+
+def test_timed_checkpoints_written_while_training_hold_their_own_chunk(tmp_path):
+    """Timed checkpoints are written in orbax's thread while the next chunk trains on the donated buffers: the
+    checkpoint of chunk 2, stepped by one chunk, is the checkpoint of chunk 3 bit for bit."""
+    from rsprior_jax import rundir
+
+    out = str(tmp_path / "run")
+    summary = runner.train(C.preset("tiny", episodes=400, num_seeds=2), C.hypers(), out, progress=False,
+                           checkpoint_every_s=0.0, max_chunks=3, log=lambda *_: None)
+    assert summary == {"stopped": True, "chunk": 3}
+    trainer, second, *_ = rundir.load_run(out, step=2)
+    _, third, *_ = rundir.load_run(out, step=3)
+    stepped, _ = trainer.chunk(second)
+    assert int(np.asarray(third.env_steps).min()) > 0
+    pairs = zip(jax.tree_util.tree_leaves_with_path(stepped), jax.tree_util.tree_leaves(third))
+    for (path, a), b in pairs:
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=jax.tree_util.keystr(path))
