@@ -59,8 +59,13 @@ _rly = _Rliable()
 
 
 def preload() -> None:
-    """Import rliable now (a trainer calls it in a thread while it trains, so that its end need not wait for it)."""
-    _rly.metrics
+    """Import rliable now (a trainer calls it in a thread while it trains, so that its end need not wait for it).
+    Without rliable it does nothing: the first statistic that needs it raises the ImportError."""
+    try:
+        _rly.metrics
+    except ImportError:
+        pass
+
 
 DEFAULT_REPS = 2000
 """Bootstrap resamples. rliable's papers use 50,000; 2,000 keeps a 17-experiment report to

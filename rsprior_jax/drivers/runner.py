@@ -238,9 +238,8 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
         return {"stopped": True, "chunk": chunk}
     # Finished: the replay is needed no more (see ``train``), and the last checkpoint, the runs with it emptied, is
     # written in orbax's thread while the evaluation, the aggregates and the curves are made; eval.json, which marks a
-    # finished run, is written once the checkpoint is complete.
-    # The evaluation is dispatched first: the host makes the episode log's statistics and the curves while the device
-    # plays its episodes.
+    # finished run, is written once the checkpoint is complete. The evaluation is dispatched first, so the host makes
+    # the episode log's statistics and the curves while the device plays the evaluation's episodes.
     runs = runs.replace(replay=_emptied(runs.replay))
     log(f"final evaluation: {config.eval_episodes} greedy episodes per run; seed statistics, learning curves")
     evaluation = ahead.evaluate.get()(runs, _eval_key(seed))
