@@ -59,12 +59,9 @@ _rly = _Rliable()
 
 
 def preload() -> None:
-    """Import rliable now (a trainer calls it in a thread while it trains, so that its end need not wait for it).
-    Without rliable it does nothing: the first statistic that needs it raises the ImportError."""
-    try:
+    """Import rliable now (a trainer does, in a thread, while it trains); without it, nothing (a statistic raises)."""
+    with contextlib.suppress(ImportError):
         _rly.metrics
-    except ImportError:
-        pass
 
 
 DEFAULT_REPS = 2000
