@@ -17,19 +17,24 @@ import threading
 
 import jax
 
+from rsprior_jax import exports
+from rsprior_jax.bound_jit import BoundJit, _Bound
+
 
 class Compiling:
     """``fn.lower(*args).compile()`` in a thread of its own; ``get()`` waits and returns the executable, or raises what
-    the compile raised."""
+    the compile raised. With an `identity` (what the program is built from: ``identity(trainer)``) the program is
+    lowered from its kept trace when there is one (``exports.lower``)."""
 
-    def __init__(self, name: str, fn, *args):
+    def __init__(self, name: str, fn, *args, identity: tuple | None = None, donate_argnums: tuple = ()):
         self._out, self._error = None, None
-        self._thread = threading.Thread(target=self._run, args=(fn, args), name=f"compile-{name}")
+        self._thread = threading.Thread(target=self._run, args=(name, fn, args, identity, donate_argnums),
+                                        name=f"compile-{name}")
         self._thread.start()
 
-    def _run(self, fn, args):
+    def _run(self, name, fn, args, identity, donate_argnums):
         try:
-            self._out = fn.lower(*args).compile()
+            self._out = _lower(name, fn, args, identity, donate_argnums).compile()
         except BaseException as e:  # handed to the caller by get()
             self._error = e
 
@@ -38,6 +43,26 @@ class Compiling:
         if self._error is not None:
             raise self._error
         return self._out
+
+
+def _lower(name, fn, args, identity, donate_argnums):
+    if identity is None:
+        return fn.lower(*args)
+    if isinstance(fn, BoundJit):  # its consts are arguments of the kept program, bound again after
+        return _Bound(exports.lower(name, fn.fn, args + fn.consts.shapes, identity, donate_argnums), fn.consts)
+    return exports.lower(name, fn, args, identity, donate_argnums)
+
+
+def identity(trainer) -> tuple:
+    """What `trainer`'s programs are built from, besides this package's source: its config and its arena's compiled
+    model (the MJB bytes, which hold every file the arena includes)."""
+    import mujoco
+    import numpy as np
+
+    model = trainer.env.spec.model
+    mjb = np.zeros(mujoco.mj_sizeModel(model), np.uint8)
+    mujoco.mj_saveModel(model, None, mjb)
+    return (repr(trainer.config), mjb.tobytes())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,6 +94,7 @@ def chunk_ahead(chunk, init, init_args, sharding=None) -> tuple[Compiling, Compi
 def compile_ahead(trainer, init_args, eval_key) -> Ahead:
     """Start compiling `trainer`'s chunk (first: the longest), its ``init`` for `init_args` and its evaluation for the
     runs ``trainer.init(*init_args)`` makes and a key like `eval_key`."""
-    runs = _runs_of(trainer.init, init_args)
-    return Ahead(Compiling("chunk", trainer.chunk, runs), Compiling("init", trainer.init, *init_args),
-                 Compiling("evaluate", trainer.evaluate, runs, eval_key))
+    runs, kept = _runs_of(trainer.init, init_args), identity(trainer)
+    return Ahead(Compiling("chunk", trainer.chunk, runs, identity=kept, donate_argnums=(0,)),
+                 Compiling("init", trainer.init, *init_args, identity=kept),
+                 Compiling("evaluate", trainer.evaluate, runs, eval_key, identity=kept))

@@ -1,0 +1,160 @@
+"""Traced programs kept on disk beside the compile cache (``jax.export``), so that a warm start neither traces nor
+lowers them again.
+
+With the persistent compile cache warm, a start of the default preset with 10 seeds still spent most of its time
+before the first chunk in Python: tracing and lowering the chunk (8.5 s and 1.7 s on this CPU), the evaluation and
+``init`` (BENCHMARKS.md, the section on traced programs kept on disk). ``lower`` exports a jitted program once
+(StableHLO with its argument and result shapes), writes it to ``<compile cache>/traced/`` under a key of everything
+the trace depends on, and lowers ``jax.jit`` of the exported call instead of the function; a later process with the
+same key reads the file and lowers that call again, which takes a fraction of a second. Both processes compile the
+same module, so the compile cache serves the second, and the executable is the one the first one ran.
+
+The key: the program's name, what the caller says it was built from (``identity``: the config and the arena's
+compiled model), every source file of this package, the versions of the libraries that trace it, the backend and its
+devices, JAX's configuration, and the arguments' shapes, dtypes, shardings and tree. A file that cannot be read
+(truncated, another JAX's format) is traced again and replaced; files are written whole (a temporary file renamed).
+Without a compile cache, or without ``flatbuffers`` (JAX's serialisation), and for a program that cannot be exported
+(a host callback), programs are lowered as before.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.metadata
+import os
+import pickle
+import tempfile
+from typing import Any, Callable
+
+import jax
+
+_LIBRARIES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "numpy")
+# JAX options that do not change a trace (logging, the caches themselves), left out of the key
+_NOT_TRACED = ("jax_log", "jax_explain", "jax_compilation_cache", "jax_persistent_cache", "jax_raise_persistent",
+               "jax_debug_log", "jax_logging", "jax_pprint", "jax_dump", "jax_include_debug")
+_FORMAT = 1  # of the files written here: (serialized Exported, result tree) pickled
+
+
+def directory() -> str | None:
+    """Where kept programs live: ``traced/`` in JAX's compile cache folder, or None (no compile cache, or no
+    serialisation available)."""
+    cache = jax.config.jax_compilation_cache_dir
+    if not cache:
+        return None
+    try:
+        import flatbuffers  # noqa: F401  (what jax.export's serialisation needs)
+    except ImportError:
+        return None
+    return os.path.join(cache, "traced")
+
+
+@functools.lru_cache(maxsize=1)
+def _environment() -> bytes:
+    """The package's source files, the libraries' versions and JAX's configuration, as one digest."""
+    h = hashlib.sha256(f"format {_FORMAT}".encode())
+    root = os.path.dirname(os.path.abspath(__file__))
+    for folder, dirs, files in sorted(os.walk(root)):
+        dirs.sort()
+        for name in sorted(f for f in files if f.endswith(".py")):
+            path = os.path.join(folder, name)
+            h.update(os.path.relpath(path, root).encode())
+            with open(path, "rb") as f:
+                h.update(f.read())
+    for lib in _LIBRARIES:
+        try:
+            h.update(f"{lib} {importlib.metadata.version(lib)}".encode())
+        except importlib.metadata.PackageNotFoundError:
+            h.update(f"{lib} absent".encode())
+    h.update(repr(sorted((k, repr(v)) for k, v in jax.config.values.items() if not k.startswith(_NOT_TRACED))).encode())
+    return h.digest()
+
+
+def _devices() -> str:
+    return repr([(d.platform, d.device_kind, d.id) for d in jax.devices()])
+
+
+def key(name: str, identity: tuple, args: tuple) -> str:
+    """The file name of program `name` built from `identity` (bytes and strings) for `args`."""
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    h = hashlib.sha256(_environment())
+    h.update(_devices().encode())
+    for part in (name, *identity):
+        h.update(part if isinstance(part, bytes) else repr(part).encode())
+        h.update(b"\0")
+    h.update(repr(tree).encode())
+    for x in leaves:
+        h.update(repr((tuple(x.shape), str(x.dtype), getattr(x, "sharding", None))).encode())
+    return f"{name}-{h.hexdigest()[:40]}.bin"
+
+
+def _shapes(args):
+    return jax.tree_util.tree_map(
+        lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None)), args)
+
+
+def _read(path: str):
+    """(Exported, result tree) from `path`, or None where it is absent or cannot be read."""
+    try:
+        with open(path, "rb") as f:
+            blob, out_tree = pickle.load(f)
+        return jax.export.deserialize(bytearray(blob)), out_tree
+    except FileNotFoundError:
+        return None
+    except Exception:  # a partial or foreign file: traced again and replaced
+        return None
+
+
+def _write(path: str, exported, out_tree) -> None:
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".tmp-")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump((bytes(exported.serialize()), out_tree), f)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _export(fn: Callable, args: tuple):
+    """`fn` (jitted) exported for `args` with flat arguments and results -> (Exported, result tree)."""
+    leaves, in_tree = jax.tree_util.tree_flatten(args)
+    box = []
+
+    def flat(*xs):
+        out_leaves, out_tree = jax.tree_util.tree_flatten(fn(*jax.tree_util.tree_unflatten(in_tree, xs)))
+        box.append(out_tree)
+        return out_leaves
+
+    exported = jax.export.export(jax.jit(flat))(*leaves)
+    return exported, box[0]
+
+
+def lower(name: str, fn: Callable, args: tuple, identity: tuple, donate_argnums: tuple = (),
+          folder: str | None = None) -> Any:
+    """``fn.lower(*args)`` (`fn` jitted, `args` arrays or ``jax.ShapeDtypeStruct`` trees) by way of a kept program:
+    read from `folder` (default ``directory()``) when its key is there, else exported and written there first. The
+    lowered program is called like ``fn``: the same argument and result trees, `donate_argnums` donated."""
+    folder = directory() if folder is None else folder
+    if folder is None:
+        return fn.lower(*args)
+    args = _shapes(args)
+    path = os.path.join(folder, key(name, identity, args))
+    kept = _read(path)
+    if kept is None:
+        try:
+            kept = _export(fn, args)
+        except Exception:  # not exportable (a host callback, say): lowered as before, where a real error shows
+            return fn.lower(*args)
+        try:
+            _write(path, *kept)
+        except OSError:  # a cache folder that cannot be written: this process still lowers from the trace
+            pass
+    exported, out_tree = kept
+
+    def call(*a):
+        return jax.tree_util.tree_unflatten(out_tree, exported.call(*jax.tree_util.tree_leaves(a)))
+
+    call.__name__ = call.__qualname__ = name
+    return jax.jit(call, donate_argnums=donate_argnums).lower(*args)
