@@ -3,7 +3,8 @@ lowers them again.
 
 With the persistent compile cache warm, a start of the default preset with 10 seeds still spent most of its time
 before the first chunk in Python: tracing and lowering the chunk (8.5 s and 1.7 s on this CPU), the evaluation and
-``init`` (BENCHMARKS.md, the section on traced programs kept on disk). ``lower`` exports a jitted program once
+``init`` (BENCHMARKS.md, the section on traced programs kept on disk). ``train`` keeps its chunk, ``init`` and
+evaluation this way, a sweep its chunk and ``init`` (``drivers.ahead``). ``lower`` exports a jitted program once
 (StableHLO with its argument and result shapes), writes it to ``<compile cache>/traced/`` under a key of everything
 the trace depends on, and lowers ``jax.jit`` of the exported call instead of the function; a later process with the
 same key reads the file and lowers that call again, which takes a fraction of a second. Both processes compile the

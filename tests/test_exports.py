@@ -1,6 +1,7 @@
 """exports.py: a program lowered from its kept trace computes what the jitted function computes, bit for bit; a kept
 file is read instead of tracing again, a broken one is replaced, and the key tells programs apart."""
 
+import csv
 import os
 
 import jax
@@ -129,3 +130,27 @@ def test_a_run_from_kept_programs_is_the_run_traced_afresh(tmp_path, monkeypatch
     plain = _files(tmp_path / "plain")
     assert _files(tmp_path / "exported") == plain
     assert _files(tmp_path / "kept") == plain
+
+
+def test_a_sweep_from_kept_programs_is_the_sweep_traced_afresh(tmp_path, monkeypatch):
+    from rsprior_jax.drivers import sweep
+
+    config = C.preset("tiny", episodes=6, random_episodes=4, representation="true_pose")  # a small program: quick
+    plan = sweep.Sweep(config, {k: float(v) for k, v in C.hypers().items()}, {"w_causality": [5.0, 15.0]}, 1)
+    quiet = dict(progress=False, log=lambda *_: None)
+
+    def outcome(name):
+        with open(tmp_path / name / "results.csv") as f:
+            return [{k: row[k] for k in ("success_rate", "crash_ratio", "mean_return", "return_auc", "episodes")}
+                    for row in csv.DictReader(f)]
+
+    monkeypatch.setattr(exports, "directory", lambda: None)
+    sweep.run_sweep(plan, str(tmp_path / "plain"), **quiet)
+    store = tmp_path / "traced"
+    monkeypatch.setattr(exports, "directory", lambda: str(store))
+    sweep.run_sweep(plan, str(tmp_path / "exported"), **quiet)
+    assert sorted(n.split("-")[0] for n in os.listdir(store)) == ["chunk", "init"]
+    monkeypatch.setattr(exports, "_export", lambda *_: pytest.fail("traced again although its files are kept"))
+    sweep.run_sweep(plan, str(tmp_path / "kept"), **quiet)
+    assert outcome("exported") == outcome("plain") and outcome("kept") == outcome("plain")
+    assert len(outcome("plain")) == 2

@@ -84,11 +84,13 @@ def _runs_of(init, init_args, sharding=None):
     return runs if sharding is None else _placed(runs, sharding)
 
 
-def chunk_ahead(chunk, init, init_args, sharding=None) -> tuple[Compiling, Compiling]:
+def chunk_ahead(chunk, init, init_args, sharding=None, identity=None) -> tuple[Compiling, Compiling]:
     """Start compiling `chunk` for the runs ``init(*init_args)`` makes and `init` for `init_args`, both placed by
-    `sharding` where given (as a sweep shards its runs over the device mesh) -> (chunk, init)."""
+    `sharding` where given (as a sweep shards its runs over the device mesh) -> (chunk, init); both lowered from their
+    kept traces where `identity` is given (``Compiling``)."""
     args = init_args if sharding is None else _placed(init_args, sharding)
-    return Compiling("chunk", chunk, _runs_of(init, init_args, sharding)), Compiling("init", init, *args)
+    return (Compiling("chunk", chunk, _runs_of(init, init_args, sharding), identity=identity, donate_argnums=(0,)),
+            Compiling("init", init, *args, identity=identity))
 
 
 def compile_ahead(trainer, init_args, eval_key) -> Ahead:
