@@ -52,7 +52,7 @@ def directory() -> str | None:
 
 @functools.lru_cache(maxsize=1)
 def _environment() -> bytes:
-    """The package's source files, the libraries' versions and JAX's configuration, as one digest."""
+    """The package's source files and the libraries' versions, as one digest (read once per process)."""
     h = hashlib.sha256(f"format {_FORMAT}".encode())
     root = os.path.dirname(os.path.abspath(__file__))
     for folder, dirs, files in sorted(os.walk(root)):
@@ -67,7 +67,6 @@ def _environment() -> bytes:
             h.update(f"{lib} {importlib.metadata.version(lib)}".encode())
         except importlib.metadata.PackageNotFoundError:
             h.update(f"{lib} absent".encode())
-    h.update(repr(sorted((k, repr(v)) for k, v in jax.config.values.items() if not k.startswith(_NOT_TRACED))).encode())
     return h.digest()
 
 
@@ -80,6 +79,8 @@ def key(name: str, identity: tuple, args: tuple) -> str:
     leaves, tree = jax.tree_util.tree_flatten(args)
     h = hashlib.sha256(_environment())
     h.update(_devices().encode())
+    options = sorted((k, repr(v)) for k, v in jax.config.values.items() if not k.startswith(_NOT_TRACED))
+    h.update(repr(options).encode())  # as they are now: a process may change them between programs
     for part in (name, *identity):
         h.update(part if isinstance(part, bytes) else repr(part).encode())
         h.update(b"\0")
@@ -100,9 +101,7 @@ def _read(path: str):
         with open(path, "rb") as f:
             blob, out_tree = pickle.load(f)
         return jax.export.deserialize(bytearray(blob)), out_tree
-    except FileNotFoundError:
-        return None
-    except Exception:  # a partial or foreign file: traced again and replaced
+    except Exception:  # absent, or a partial or foreign file: traced (again) and written
         return None
 
 
