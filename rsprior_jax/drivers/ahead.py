@@ -23,8 +23,8 @@ from rsprior_jax.bound_jit import BoundJit, _Bound
 
 class Compiling:
     """``fn.lower(*args).compile()`` in a thread of its own; ``get()`` waits and returns the executable, or raises what
-    the compile raised. With an `identity` (what the program is built from: ``identity(trainer)``) the program is
-    lowered from its kept trace when there is one (``exports.lower``)."""
+    the compile raised. With an `identity` (what the program is built from: ``trainer_identity(trainer)``) the
+    program is lowered from its kept trace when there is one (``exports.lower``)."""
 
     def __init__(self, name: str, fn, *args, identity: tuple | None = None, donate_argnums: tuple = ()):
         self._out, self._error = None, None
@@ -53,7 +53,7 @@ def _lower(name, fn, args, identity, donate_argnums):
     return exports.lower(name, fn, args, identity, donate_argnums)
 
 
-def identity(trainer) -> tuple:
+def trainer_identity(trainer) -> tuple:
     """What `trainer`'s programs are built from, besides this package's source: its config and its arena's compiled
     model (the MJB bytes, which hold every file the arena includes)."""
     import mujoco
@@ -96,7 +96,7 @@ def chunk_ahead(chunk, init, init_args, sharding=None, identity=None) -> tuple[C
 def compile_ahead(trainer, init_args, eval_key) -> Ahead:
     """Start compiling `trainer`'s chunk (first: the longest), its ``init`` for `init_args` and its evaluation for the
     runs ``trainer.init(*init_args)`` makes and a key like `eval_key`."""
-    runs, kept = _runs_of(trainer.init, init_args), identity(trainer)
+    runs, kept = _runs_of(trainer.init, init_args), trainer_identity(trainer)
     return Ahead(Compiling("chunk", trainer.chunk, runs, identity=kept, donate_argnums=(0,)),
                  Compiling("init", trainer.init, *init_args, identity=kept),
                  Compiling("evaluate", trainer.evaluate, runs, eval_key, identity=kept))

@@ -62,7 +62,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from rsprior_jax import config as C
 from rsprior_jax.bound_jit import BoundJit
-from rsprior_jax.drivers.ahead import chunk_ahead, identity
+from rsprior_jax.drivers.ahead import chunk_ahead, trainer_identity
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import MEMORY_FACTOR, device_budget_bytes, state_bytes
 from rsprior_jax.drivers.sweep_grid import grid_points, parse_grid, parse_points, point_label
@@ -271,7 +271,7 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
     init, chunk_fn = _compiled(trainer, mesh)
     # The chunk and init compile in threads of their own while the probe set is made (drivers/ahead.py).
     padded = lambda members: members + [members[-1]] * (chunk_size - len(members))  # noqa: E731  (one compiled shape)
-    kept = (*identity(trainer), "sweep", repr(mesh.devices.tolist()))  # the mesh is in both programs
+    kept = (*trainer_identity(trainer), "sweep", repr(mesh.devices.tolist()))  # the mesh is in both programs
     ahead, init_ahead = chunk_ahead(chunk_fn, init, sweep.init_args(padded(chunks[0])), NamedSharding(mesh, P("runs")),
                                     identity=kept)
     chunk_fn.ready()  # the probe set explored while the chunk compiles (it compiles from its shapes)
