@@ -1,0 +1,70 @@
+"""The timeline of a stamped sweep log (experiments/stamp.py, experiments/gpu_sweep_runs.sh), and whether sweeps
+trained the same runs.
+
+    python experiments/sweep_timeline.py LOG [LOG ...] > timeline.json
+
+For each log, in seconds since its process started: when the chunk began (its "chunk i/n" line: imports, the trainer
+and the probe set done), when the sweep wrote its folder (the "sweep folder ... (N runs, S s)" line) with the sweep's
+own count S, the last stamped line, and the process's wall time (the "wall ... s" line of /usr/bin/time). With the
+results.csv beside the log (LOG with .csv for .log): the chunk's wall time (``chunk_wall_s``: the chunk's training with
+what was left of its compile) and a digest of every run's results less the timing columns, so sweeps that trained
+the same runs show the same digest. A field the log does not show is left out.
+"""
+
+import csv
+import hashlib
+import json
+import os
+import re
+import sys
+
+STAMP = re.compile(r"\s*(\d+\.\d+) (.*)")
+TIMING = ("chunk_wall_s", "wall_s_per_run")
+
+
+def timeline(lines) -> dict:
+    d = {}
+    for line in lines:
+        m = STAMP.match(line)
+        if not m:
+            w = re.search(r"wall ([\d.]+) s", line)
+            if w:
+                d["wall_s"] = float(w[1])
+            continue
+        t, rest = float(m[1]), m[2]
+        d["last_line_s"] = t
+        if re.match(r"chunk \d+/\d+: training runs", rest):
+            d.setdefault("chunk_started_s", t)
+        f = re.search(r"sweep folder: .*\((\d+) runs, ([\d.]+) s\)", rest)
+        if f:
+            d.update(folder_written_s=t, runs=int(f[1]), sweep_count_s=float(f[2]))
+    if "wall_s" in d and "last_line_s" in d:
+        d["exit_s"] = round(d["wall_s"] - d["last_line_s"], 3)
+    return d
+
+
+def results(path) -> dict:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    h = hashlib.sha256()
+    for row in rows:
+        h.update(repr(sorted((k, v) for k, v in row.items() if k not in TIMING)).encode())
+    return {"chunk_wall_s": sorted({float(r["chunk_wall_s"]) for r in rows}), "results_sha256": h.hexdigest()[:16],
+            "mean_success_rate": round(sum(float(r["success_rate"]) for r in rows) / len(rows), 4)}
+
+
+def main(paths) -> dict:
+    out = {}
+    for path in paths:
+        with open(path, errors="replace") as f:
+            d = timeline(f)
+        table = path[:-4] + ".csv" if path.endswith(".log") else None
+        if table and os.path.isfile(table):
+            d.update(results(table))
+        out[path] = d
+    return out
+
+
+if __name__ == "__main__":
+    json.dump(main(sys.argv[1:]), sys.stdout, indent=1)
+    print()
