@@ -1,13 +1,13 @@
 """Aggregates over seeds with their uncertainty, and the verdict rule for claims.
 
-Host-side leaf (NumPy + rliable, imported on first use; the training program never imports it). Every
-reported result is a set of per-seed values (one number per run: success over the last 100 episodes,
-crash ratio, a correlation, a component count...). This module turns them into
+Host-side leaf (NumPy + rliable, imported on first use; the training program never imports it). Every reported result
+is a set of per-seed values (one number per run: success over the last 100 episodes, crash ratio, a correlation, a
+component count...). This module turns them into
 
-- the mean and the interquartile mean (IQM, the 25% trimmed mean of Agarwal et al.,
-  NeurIPS 2021) with 95% stratified-bootstrap confidence intervals (`summarize_seeds`),
-- the comparison of two arms: probability of improvement P(a beats b) and the difference
-  of means, each with a bootstrap interval (`compare`),
+- the mean and the interquartile mean (IQM, the 25% trimmed mean of Agarwal et al., NeurIPS 2021) with 95%
+  stratified-bootstrap confidence intervals (`summarize_seeds`),
+- the comparison of two arms: probability of improvement P(a beats b) and the difference of means, each with a
+  bootstrap interval (`compare`),
 - a verdict on a claim from its interval (`verdict`, `claim_row`),
 - a bootstrap band over seeds for learning curves (`curve_band`),
 - performance profiles (`performance_profile`),
@@ -15,23 +15,19 @@ crash ratio, a correlation, a component count...). This module turns them into
 
 The bootstrap and the aggregates are rliable's (`rliable.library.get_interval_estimates`,
 `rliable.metrics.aggregate_mean` / `aggregate_iqm` / `probability_of_improvement`,
-`rliable.library.create_performance_profile`), percentile intervals. rliable's resampling
-draws from NumPy's global generator whatever `random_state` it is given, so every function
-here seeds that generator for the call (`seed`, fixed by default) and restores its previous
-state afterwards: the same values and seed give the same interval, and the caller's global
-NumPy stream is left as it was.
+`rliable.library.create_performance_profile`), percentile intervals. rliable's resampling draws from NumPy's global
+generator whatever `random_state` it is given, so every function here seeds that generator for the call (`seed`, fixed
+by default) and restores its previous state afterwards: the same values and seed give the same interval, and the
+caller's global NumPy stream is left as it was.
 
-Seeds and NaN. A run whose value is NaN (diverged, missing) is left out and counted
-(`n_nan`); it is never imputed. With one finite value the interval is that value and the
-summary says so (`single_seed`); with 2-4 seeds the percentile bootstrap is coarse and tends
-to be too narrow (it can only resample the few values seen), flagged `few_seeds`. With
-fewer than 4 values the IQM trims nothing and equals the mean.
+Seeds and NaN. A run whose value is NaN (diverged, missing) is left out and counted (`n_nan`); it is never imputed.
+With one finite value the interval is that value and the summary says so (`single_seed`); with 2-4 seeds the
+percentile bootstrap is coarse and tends to be too narrow (it can only resample the few values seen), flagged
+`few_seeds`. With fewer than 4 values the IQM trims nothing and equals the mean.
 
-Verdict rule (fixed before any number is seen; `VERDICT_RULE_MD` is the same text for
-reports):
+Verdict rule (fixed before any number is seen; `VERDICT_RULE_MD` is the same text for reports):
 
-- **confirmed**: the whole 95% interval of the measured quantity lies strictly on the
-  claimed side of the threshold;
+- **confirmed**: the whole 95% interval of the measured quantity lies strictly on the claimed side of the threshold;
 - **refuted**: the whole interval lies strictly on the other side;
 - **inconclusive**: the interval contains the threshold (touching it counts as containing),
   or an arm has fewer than 2 finite seeds (no interval), or the values are all NaN.
@@ -46,12 +42,16 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 class _Rliable:
-    """rliable, imported on first use: it pulls in arch and pandas, which most commands never need."""
+    """rliable, imported on first use (it pulls in arch and pandas). ``iqm``: its ``aggregate_iqm`` (scipy's trim_mean)
+    without scipy's per-call argument wrapper, 80% of a bootstrap's time; the same bits (tests/test_stats.py)."""
 
     def __getattr__(self, name):
+        import scipy.stats
         from rliable import library, metrics
 
+        trim_mean = getattr(scipy.stats.trim_mean, "__wrapped__", None)
         self.library, self.metrics = library, metrics
+        self.iqm = metrics.aggregate_iqm if trim_mean is None else lambda s: trim_mean(s, 0.25, axis=None)
         return getattr(self, name)
 
 
@@ -118,7 +118,7 @@ def _statistic(name: str) -> Callable[[np.ndarray], float]:
     if name == "mean":
         return _rly.metrics.aggregate_mean
     if name == "iqm":
-        return _rly.metrics.aggregate_iqm
+        return _rly.iqm
     if name == "median":
         return _rly.metrics.aggregate_median
     if name == "std":
@@ -179,10 +179,10 @@ def summarize_seeds(values, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED) 
     if n == 0:
         nan = float("nan")
         return dict(out, mean=nan, iqm=nan, mean_ci=(nan, nan), iqm_ci=(nan, nan))
-    mean, iqm = float(_rly.metrics.aggregate_mean(runs)), float(_rly.metrics.aggregate_iqm(runs))
+    mean, iqm = float(_rly.metrics.aggregate_mean(runs)), float(_rly.iqm(runs))
     if n == 1:
         return dict(out, mean=mean, iqm=iqm, mean_ci=(mean, mean), iqm_ci=(iqm, iqm))
-    both = lambda s: np.array([_rly.metrics.aggregate_mean(s), _rly.metrics.aggregate_iqm(s)])
+    both = lambda s: np.array([_rly.metrics.aggregate_mean(s), _rly.iqm(s)])
     ci = _interval_estimates(("mean", "iqm"), [runs], both, reps, seed)  # [2 (lo, hi), 2 (mean, iqm)]
     return dict(out, mean=mean, iqm=iqm, mean_ci=_interval(ci[:, 0]), iqm_ci=_interval(ci[:, 1]))
 

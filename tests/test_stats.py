@@ -22,6 +22,30 @@ def test_iqm_is_the_mean_of_the_middle_half():
     assert not s["single_seed"] and not s["few_seeds"]
 
 
+def test_the_iqm_and_its_intervals_are_rliables_bit_for_bit():
+    """``stats`` calls scipy's trim_mean inside its argument wrapper: the same values as rliable's aggregate_iqm, and
+    the same intervals as rliable's bootstrap of its own aggregates under the same seed."""
+    import rliable.library
+    import rliable.metrics
+
+    gen = np.random.default_rng(0)
+    for n in range(1, 21):
+        for tasks in (1, 3):
+            for x in (gen.random((n, tasks)), gen.integers(0, 4, (n, tasks)) / 4.0):  # ties too
+                assert stats._rly.iqm(x) == rliable.metrics.aggregate_iqm(x)
+    for values in (EIGHT, [0.3, 0.9, 0.1, 0.6, 0.6], gen.random(10), gen.random((7, 2))):
+        stats._CI_MEMO.clear()
+        got = stats.summarize_seeds(values, reps=REPS, seed=3)
+        runs = np.asarray(values, float).reshape(len(values), -1)
+        m = rliable.metrics
+        with stats._numpy_seed(3):
+            _, cis = rliable.library.get_interval_estimates(
+                {"x": runs}, lambda s: np.array([m.aggregate_mean(s), m.aggregate_iqm(s)]), reps=REPS,
+                confidence_interval_size=stats.CONFIDENCE)
+        assert got["iqm"] == m.aggregate_iqm(runs)
+        assert (got["mean_ci"], got["iqm_ci"]) == (tuple(cis["x"][:, 0]), tuple(cis["x"][:, 1]))
+
+
 def test_intervals_contain_the_point_estimates_and_lie_within_the_data():
     s = stats.summarize_seeds(EIGHT, reps=REPS)
     for key in ("mean", "iqm"):

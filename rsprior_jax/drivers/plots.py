@@ -16,6 +16,18 @@ def rolling(x, window):
     return (c[idx] - c[lo]) / (idx - lo)
 
 
+def preload() -> None:
+    """Import what the end of a run or a sweep needs, rliable and matplotlib's Agg backend (about 4 s on a CPU), now:
+    a driver calls it in a thread while the device trains."""
+    from rsprior_jax import stats
+
+    stats.preload()
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
+
+
 CURVE_WINDOW = 50  # episodes per point of a learning curve (the bootstrap band is per window)
 FIELDS = (("reached", "success rate"), ("crashed", "crash ratio"), ("return", "return"))
 

@@ -17,7 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from rsprior_jax import config as C
-from rsprior_jax import rundir, stats
+from rsprior_jax import rundir
+from rsprior_jax.drivers import plots
 from rsprior_jax.drivers.ahead import compile_ahead
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import check_fits
@@ -190,12 +191,12 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
         if wait:
             manager.wait_until_finished()
 
-    preload = threading.Thread(target=stats.preload, name="rliable import", daemon=True)
+    preload = threading.Thread(target=plots.preload, name="report imports", daemon=True)
 
     def on_chunk(chunk, runs, m, seconds):
         if preload.ident is None:  # not started yet
-            # rliable, which only the end of a finished run needs, is imported while the device trains (after the
-            # first chunk, when every program is traced: the tracing threads need the GIL before it).
+            # rliable and matplotlib, which only the end of a finished run needs, are imported while the device
+            # trains (after the first chunk, when every program is traced: the tracing threads need the GIL before).
             preload.start()
         fault = _check_finite(chunk, m, runs)
         if fault:
@@ -248,8 +249,7 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
         summary = rundir.summarize_log(log_arrays, n)
         on_log = [k for k in rundir.AGGREGATED if k in summary]
         aggregates = rundir.seed_aggregates(summary, keys=on_log)  # mean, IQM, 95% CI over seeds; per-seed kept
-        from rsprior_jax.drivers.plots import learning_curves
-        learning_curves(log_arrays, n, os.path.join(out, "curves.png"),
+        plots.learning_curves(log_arrays, n, os.path.join(out, "curves.png"),
                         title=f"{config.env} ({config.representation})")
         ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), evaluation)
         summary.update(ev)

@@ -16,18 +16,16 @@ repeated name, a repeated key in a point, an unknown hyperparameter, a bad value
 with the same hyperparameters fail with one sentence (exit 2) before the folder is touched.
 Points set dynamic hyperparameters only, so all of them share one compiled program.
 
-Every (point, seed) is one run of the training program. The runs are trained as one
-compiled program: the hyperparameters are dynamic arguments with a leading run axis, so a
-chunk of runs is one ``vmap`` and the sweep never recompiles. Runs are split into chunks that
-fit device memory (size from the state's exact byte count, overridable), and each chunk's
-run axis is sharded over all devices (``shard_map`` over a 1-D ``Mesh``; every device trains
-its own runs, no communication). Several hosts join through ``jax.distributed``
-(``--distributed``; the usual coordinator environment variables).
+Every (point, seed) is one run of the training program. The runs are trained as one compiled program: the
+hyperparameters are dynamic arguments with a leading run axis, so a chunk of runs is one ``vmap`` and the sweep never
+recompiles. Runs are split into chunks that fit device memory (size from the state's exact byte count, overridable),
+and each chunk's run axis is sharded over all devices (``shard_map`` over a 1-D ``Mesh``; every device trains its own
+runs, no communication). Several hosts join through ``jax.distributed`` (``--distributed``; the usual coordinator
+environment variables).
 
-Run r is point ``r // seeds`` with seed ``r % seeds``; its key depends on the seed
-index only (``fold_in(PRNGKey(base_seed), seed)``), so the points of one seed share
-initialisation and exploration noise (a paired comparison), and a run's results do not
-depend on the chunk it landed in or the number of devices.
+Run r is point ``r // seeds`` with seed ``r % seeds``; its key depends on the seed index only
+(``fold_in(PRNGKey(base_seed), seed)``), so the points of one seed share initialisation and exploration noise (a
+paired comparison), and a run's results do not depend on the chunk it landed in or the number of devices.
 
 Sweep folder::
 
@@ -54,6 +52,7 @@ import json
 import math
 import os
 import sys
+import threading
 import time
 
 import jax
@@ -62,6 +61,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from rsprior_jax import config as C
 from rsprior_jax.bound_jit import BoundJit
+from rsprior_jax.drivers import plots
 from rsprior_jax.drivers.ahead import chunk_ahead, trainer_identity
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import MEMORY_FACTOR, device_budget_bytes, state_bytes
@@ -307,8 +307,8 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                     log(f"continuing the interrupted chunk of runs {members[0]}..{members[-1]} at chunk step {steps}")
         if runs is None:
             runs = init_ahead.get()(*args)
-        result = run_chunks(lambda r: ahead.get()(r), runs, should_stop=stopping, signals=False, start=steps,
-                            limit=limit, done=budget_reached(sweep.config.episodes, _to_host))
+        result = run_chunks(lambda r: ahead.get()(r), runs, imports_begin, should_stop=stopping, signals=False,
+                            start=steps, limit=limit, done=budget_reached(sweep.config.episodes, _to_host))
         runs = result.runs
         jax.block_until_ready(runs.episodes)
         wall = elapsed + time.perf_counter() - t0
@@ -346,6 +346,12 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
         for step in manager.all_steps():  # the finished chunk's in-flight state is not needed any more
             manager.delete(step)
         return True
+
+    preload = threading.Thread(target=plots.preload, name="report imports", daemon=True)
+
+    def imports_begin(*_):  # after a chunk: the report's imports begin while the device trains (as in ``train``)
+        if preload.ident is None:
+            preload.start()
 
     bar = tqdm(total=total, initial=total - len(todo), desc="sweep runs", unit="run", disable=not progress or not lead,
                dynamic_ncols=True)
