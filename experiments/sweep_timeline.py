@@ -7,8 +7,9 @@ For each log, in seconds since its process started: when the chunk began (its "c
 and the probe set done), when the sweep wrote its folder (the "sweep folder ... (N runs, S s)" line) with the sweep's
 own count S, the last stamped line, and the process's wall time (the "wall ... s" line of /usr/bin/time). With the
 results.csv beside the log (LOG with .csv for .log): the chunk's wall time (``chunk_wall_s``: the chunk's training with
-what was left of its compile) and a digest of every run's results less the timing columns, so sweeps that trained
-the same runs show the same digest. A field the log does not show is left out.
+what was left of its compile), for a sweep of one chunk the time after it (``after_chunk_s``: the folder line less the
+chunk's start and its time), and a digest of every run's results less the timing columns, so sweeps that trained the
+same runs show the same digest. A field the log does not show is left out.
 """
 
 import csv
@@ -38,6 +39,8 @@ def timeline(lines) -> dict:
         f = re.search(r"sweep folder: .*\((\d+) runs, ([\d.]+) s\)", rest)
         if f:
             d.update(folder_written_s=t, runs=int(f[1]), sweep_count_s=float(f[2]))
+    if "folder_written_s" in d and "chunk_started_s" in d:
+        d["_after"] = True
     if "wall_s" in d and "last_line_s" in d:
         d["exit_s"] = round(d["wall_s"] - d["last_line_s"], 3)
     return d
@@ -61,6 +64,8 @@ def main(paths) -> dict:
         table = path[:-4] + ".csv" if path.endswith(".log") else None
         if table and os.path.isfile(table):
             d.update(results(table))
+        if d.pop("_after", False) and len(d.get("chunk_wall_s", [])) == 1:  # one chunk: what came after it
+            d["after_chunk_s"] = round(d["folder_written_s"] - d["chunk_started_s"] - d["chunk_wall_s"][0], 3)
         out[path] = d
     return out
 
