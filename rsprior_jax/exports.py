@@ -29,6 +29,7 @@ import tempfile
 from typing import Any, Callable
 
 import jax
+import numpy as np
 
 _LIBRARIES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "numpy")
 # JAX options that do not change a trace (logging, the caches themselves), left out of the key
@@ -106,15 +107,51 @@ def _read(path: str):
 
 
 def _write(path: str, exported, out_tree) -> None:
+    _write_with(path, lambda f: pickle.dump((bytes(exported.serialize()), out_tree), f))
+
+
+def _write_with(path: str, dump: Callable) -> None:
+    """`dump(file)` into a temporary file beside `path`, renamed to `path` once whole."""
     os.makedirs(os.path.dirname(path), exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".tmp-")
     try:
         with os.fdopen(fd, "wb") as f:
-            pickle.dump((bytes(exported.serialize()), out_tree), f)
+            dump(f)
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
         raise
+
+
+def model_bytes(model) -> bytes:
+    """A MuJoCo model's compiled form (MJB), which holds every file it was built from."""
+    import mujoco
+
+    mjb = np.zeros(mujoco.mj_sizeModel(model), np.uint8)
+    mujoco.mj_saveModel(model, None, mjb)
+    return mjb.tobytes()
+
+
+def kept_arrays(name: str, identity: tuple, make: Callable[[], dict], folder: str | None = None) -> dict:
+    """``make()``, a dict of NumPy arrays computed by this package (a constant of `identity`, as the probe set of an
+    arena is), kept beside the programs under the same key (``key``, no arguments): read from `folder` (default
+    ``directory()``) when it is there, else made and written there first; without a folder, made. A file that cannot
+    be read is made again and replaced."""
+    folder = directory() if folder is None else folder
+    if folder is None:
+        return make()
+    path = os.path.join(folder, key(name, identity, ())[:-len(".bin")] + ".npz")
+    try:
+        with np.load(path) as kept:
+            return {k: kept[k] for k in kept.files}
+    except Exception:  # absent, or a partial or foreign file: made (again) and written
+        pass
+    arrays = make()
+    try:
+        _write_with(path, lambda f: np.savez(f, **arrays))
+    except OSError:  # a cache folder that cannot be written
+        pass
+    return arrays
 
 
 def _export(fn: Callable, args: tuple):

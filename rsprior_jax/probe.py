@@ -16,6 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rsprior_jax import exports
+
 # Ground truth of each probe observation, the columns of ``truth``.
 TARGETS = ("x", "y", "cos", "sin", "distance", "heading")
 PROBE_SEED = 20200110  # fixed: the probe set is a constant of the arena, not of a run
@@ -33,7 +35,8 @@ def probe_dataset(env, n: int = 1024, key=None) -> dict:
     after a crash, the target or the step limit) for ``ceil(n / PROBE_ENVS) * PROBE_STRIDE`` steps;
     every ``PROBE_STRIDE``-th observation is kept, and the first ``n`` of a fixed permutation are
     returned. Deterministic: ``key`` defaults to ``PRNGKey(PROBE_SEED)``, and the result is cached per
-    (arena, env config, n, key) in this process.
+    (arena, env config, n, key) in this process, and on disk beside the kept programs (``exports.kept_arrays``: keyed
+    also by this package's source, the libraries and the devices), so a warm start does not explore again.
 
     Returns NumPy arrays: ``camera`` [n, H, W, 3] uint8, ``lidar`` [n, n_beams] float32, ``target``
     [n, 2], ``pose`` [n, 3] (x, y, yaw) and ``truth`` [n, 6] float32 with the columns of ``TARGETS``
@@ -47,8 +50,13 @@ def probe_dataset(env, n: int = 1024, key=None) -> dict:
         cache_key = (env.name, env.config, np.asarray(env.spec.targets).tobytes(), int(n), np.asarray(raw).tobytes())
     if cache_key not in _CACHE:
         in_trace = isinstance(jnp.zeros(()) + 0, jax.core.Tracer)
-        with jax.ensure_compile_time_eval() if in_trace else contextlib.nullcontext():
-            _CACHE[cache_key] = _explore(env, int(n), key)
+
+        def explored():
+            with jax.ensure_compile_time_eval() if in_trace else contextlib.nullcontext():
+                return _explore(env, int(n), key)
+
+        identity = (exports.model_bytes(env.spec.model), repr(env.config), *cache_key[2:])
+        _CACHE[cache_key] = exports.kept_arrays("probe", identity, explored)
     return _CACHE[cache_key]
 
 

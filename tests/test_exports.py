@@ -154,3 +154,37 @@ def test_a_sweep_from_kept_programs_is_the_sweep_traced_afresh(tmp_path, monkeyp
     sweep.run_sweep(plan, str(tmp_path / "kept"), **quiet)
     assert outcome("exported") == outcome("plain") and outcome("kept") == outcome("plain")
     assert len(outcome("plain")) == 2
+
+
+def test_the_probe_set_is_kept_on_disk_and_read_back_the_same(tmp_path, monkeypatch):
+    """The arena's probe set, explored once, is read back from its file by a later process (here: with the in-process
+    cache cleared) with the same arrays and dtypes; another arena or key has another file; a broken file is explored
+    again and replaced."""
+    from rsprior_jax import envs, probe
+
+    folder = tmp_path / "traced"
+    monkeypatch.setattr(exports, "directory", lambda: str(folder))
+    explore, explored = probe._explore, []
+    monkeypatch.setattr(probe, "_explore", lambda *a: explored.append(a) or explore(*a))
+    tiny = dict(n_beams=40, max_steps=60)
+    probe._CACHE.clear()
+    first = probe.probe_dataset(envs.make("env1", **tiny), 64)
+    files = sorted(folder.glob("probe-*.npz"))
+    assert len(explored) == 1 and len(files) == 1
+    probe._CACHE.clear()
+    again = probe.probe_dataset(envs.make("env1", **tiny), 64)
+    assert len(explored) == 1  # read, not explored
+    assert set(again) == set(first)
+    for k in first:
+        assert again[k].dtype == first[k].dtype
+        np.testing.assert_array_equal(again[k], first[k])
+    probe.probe_dataset(envs.make("env2", **tiny), 64)
+    probe.probe_dataset(envs.make("env1", **tiny), 64, key=jax.random.PRNGKey(1))
+    assert len(explored) == 3 and len(list(folder.glob("probe-*.npz"))) == 3
+    files[0].write_bytes(b"not an npz file")
+    probe._CACHE.clear()
+    fresh = probe.probe_dataset(envs.make("env1", **tiny), 64)
+    assert len(explored) == 4
+    np.testing.assert_array_equal(fresh["camera"], first["camera"])
+    with np.load(files[0]) as kept:
+        np.testing.assert_array_equal(kept["truth"], first["truth"])

@@ -56,13 +56,7 @@ def _lower(name, fn, args, identity, donate_argnums):
 def trainer_identity(trainer) -> tuple:
     """What `trainer`'s programs are built from, besides this package's source: its config and its arena's compiled
     model (the MJB bytes, which hold every file the arena includes)."""
-    import mujoco
-    import numpy as np
-
-    model = trainer.env.spec.model
-    mjb = np.zeros(mujoco.mj_sizeModel(model), np.uint8)
-    mujoco.mj_saveModel(model, None, mjb)
-    return (repr(trainer.config), mjb.tobytes())
+    return (repr(trainer.config), exports.model_bytes(trainer.env.spec.model))
 
 
 @dataclasses.dataclass(frozen=True)
