@@ -15,7 +15,8 @@ compiled model), every source file of this package, the versions of the librarie
 devices, JAX's configuration, and the arguments' shapes, dtypes, shardings and tree. A file that cannot be read
 (truncated, another JAX's format) is traced again and replaced; files are written whole (a temporary file renamed).
 Without a compile cache, or without ``flatbuffers`` (JAX's serialisation), and for a program that cannot be exported
-(a host callback), programs are lowered as before.
+(a host callback), programs are lowered as before. ``kept_arrays`` keeps arrays this package computes as constants (the
+arena's probe set) the same way, as ``.npz`` files under the same kind of key.
 """
 
 from __future__ import annotations
