@@ -19,28 +19,19 @@ import os
 import re
 import sys
 
-STAMP = re.compile(r"\s*(\d+\.\d+) (.*)")
+from train_timeline import stamped  # the script beside this one
+
 TIMING = ("chunk_wall_s", "wall_s_per_run")
 
 
 def timeline(lines) -> dict:
     d = {}
-    for line in lines:
-        m = STAMP.match(line)
-        if not m:
-            w = re.search(r"wall ([\d.]+) s", line)
-            if w:
-                d["wall_s"] = float(w[1])
-            continue
-        t, rest = float(m[1]), m[2]
-        d["last_line_s"] = t
+    for t, rest in stamped(lines, d):
         if re.match(r"chunk \d+/\d+: training runs", rest):
             d.setdefault("chunk_started_s", t)
         f = re.search(r"sweep folder: .*\((\d+) runs, ([\d.]+) s\)", rest)
         if f:
             d.update(folder_written_s=t, runs=int(f[1]), sweep_count_s=float(f[2]))
-    if "folder_written_s" in d and "chunk_started_s" in d:
-        d["_after"] = True
     if "wall_s" in d and "last_line_s" in d:
         d["exit_s"] = round(d["wall_s"] - d["last_line_s"], 3)
     return d
@@ -64,7 +55,7 @@ def main(paths) -> dict:
         table = path[:-4] + ".csv" if path.endswith(".log") else None
         if table and os.path.isfile(table):
             d.update(results(table))
-        if d.pop("_after", False) and len(d.get("chunk_wall_s", [])) == 1:  # one chunk: what came after it
+        if "folder_written_s" in d and "chunk_started_s" in d and len(d.get("chunk_wall_s", [])) == 1:  # one chunk
             d["after_chunk_s"] = round(d["folder_written_s"] - d["chunk_started_s"] - d["chunk_wall_s"][0], 3)
         out[path] = d
     return out

@@ -18,9 +18,9 @@ STAMP = re.compile(r"\s*(\d+\.\d+) (.*)")
 BAR = re.compile(r"episodes:.*?\|\s*(\d+)/(\d+) \[(?:(\d+):)?(\d+):(\d+)")
 
 
-def timeline(lines) -> dict:
-    """The timeline of one log's lines (see the module's docstring)."""
-    d = {}
+def stamped(lines, d: dict):
+    """The stamped lines of a log as (seconds, text), in order; sets ``d``'s "wall_s" (the "wall ... s" line of
+    /usr/bin/time) and "last_line_s" on the way."""
     for line in lines:
         m = STAMP.match(line)
         if not m:
@@ -28,8 +28,14 @@ def timeline(lines) -> dict:
             if w:
                 d["wall_s"] = float(w[1])
             continue
-        t, rest = float(m[1]), m[2]
-        d["last_line_s"] = t
+        d["last_line_s"] = float(m[1])
+        yield float(m[1]), m[2]
+
+
+def timeline(lines) -> dict:
+    """The timeline of one log's lines (see the module's docstring)."""
+    d = {}
+    for t, rest in stamped(lines, d):
         if "Compiling jit(chunk)" in rest:
             d.setdefault("chunk_lowered_s", t)
         if "Finished XLA compilation of jit(chunk)" in rest:
