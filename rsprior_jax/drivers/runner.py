@@ -250,7 +250,7 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
         on_log = [k for k in rundir.AGGREGATED if k in summary]
         aggregates = rundir.seed_aggregates(summary, keys=on_log)  # mean, IQM, 95% CI over seeds; per-seed kept
         plots.learning_curves(log_arrays, n, os.path.join(out, "curves.png"),
-                        title=f"{config.env} ({config.representation})")
+                              title=f"{config.env} ({config.representation})")
         ev = jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), evaluation)
         summary.update(ev)
         summary["eval_success_mean"] = float(np.mean(ev["eval_success"]))
