@@ -310,6 +310,23 @@ def test_no_optional_backend_noise(tmp_path):
     assert r.returncode == 0 and r.stdout.strip() == "WARP_INSTALLED False", (r.stdout, r.stderr)
 
 
+def test_default_env_does_not_import_mjx(tmp_path):
+    """The drivers and the default env (kinematic physics, box ray cast) never call MJX, so its imports (trimesh,
+    networkx, scipy: about 1 s of a process's start on the CPU) are left to the "mjx" backends."""
+    code = (
+        "import sys; import rsprior_jax.drivers.runner, rsprior_jax.sweep; from rsprior_jax import envs; "
+        "envs.make('env1'); print('loaded', 'mujoco.mjx' in sys.modules)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.split()[-2:] == ["loaded", "False"], (r.stdout, r.stderr)
+    code = (
+        "import sys; from rsprior_jax import envs; "
+        "envs.make('env1', raycast='mjx'); print('mujoco.mjx' in sys.modules)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.split()[-1] == "True", (r.stdout, r.stderr)
+
+
 # --- a stop while compiling -------------------------------------------------------------------------------------
 
 

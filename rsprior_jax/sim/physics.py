@@ -18,7 +18,6 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from rsprior_jax.sim.arena import ArenaSpec
 
@@ -43,6 +42,9 @@ class PlanarBase:
         self.ctrl_low = jnp.asarray(model.actuator_ctrlrange[:, 0], jnp.float32)
         self.ctrl_high = jnp.asarray(model.actuator_ctrlrange[:, 1], jnp.float32)
         if backend == "mjx":
+            from mujoco import mjx  # imported here, as in ``sensors.RayScene``: the default backend never calls it
+
+            self._mjx_step = mjx.step
             self.mjx_model = mjx.put_model(model, impl="jax")
             data = mjx.make_data(self.mjx_model)
             # A float32 time keeps the jitted step from compiling twice (weak typing).
@@ -80,7 +82,7 @@ class PlanarBase:
             def substep(carry, _):
                 q, dq = carry
                 d = self.template.replace(qpos=q, qvel=dq, ctrl=self._ctrl(q, v, w))
-                d = mjx.step(self.mjx_model, d)
+                d = self._mjx_step(self.mjx_model, d)
                 return (d.qpos, d.qvel), None
         else:
 

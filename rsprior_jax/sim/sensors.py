@@ -15,7 +15,6 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from rsprior_jax.sim import boxcast
 from rsprior_jax.sim.arena import ArenaSpec
@@ -46,11 +45,17 @@ class RayScene:
         self.spec = spec
         self.raycast = raycast
         model = spec.model
-        self.mjx_model = mjx.put_model(model, impl="jax")
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
-        self.mjx_data = mjx.put_data(model, data, impl="jax")
-        if raycast == "boxes":
+        if raycast == "mjx":
+            # imported here: MJX's own imports (its mesh collision's trimesh, networkx and scipy) take about 1 s
+            # of a process's start on the CPU, and the default cast ("boxes") never calls it
+            from mujoco import mjx
+
+            self._mjx_ray = mjx.ray
+            self.mjx_model = mjx.put_model(model, impl="jax")
+            self.mjx_data = mjx.put_data(model, data, impl="jax")
+        else:
             try:
                 self._lidar = boxcast.PlanarBoxCaster(model, data, spec.obstacle_groups, spec.robot_body,
                                                       float(spec.lidar_offset[2]))
@@ -65,9 +70,9 @@ class RayScene:
         self.light_pos = jnp.asarray(spec.light_pos, jnp.float32)
 
     def cast(self, origin, dirs, groups):
-        """origin [3], dirs [R, 3] unit -> (dist [R], geom [R]); no hit: (-1, -1)."""
-        cast_one = lambda d: mjx.ray(self.mjx_model, self.mjx_data, origin, d,
-                                     geomgroup=groups, bodyexclude=self.spec.robot_body)
+        """``mjx.ray`` (``raycast="mjx"``): origin [3], dirs [R, 3] unit -> (dist [R], geom [R]); no hit: (-1, -1)."""
+        cast_one = lambda d: self._mjx_ray(self.mjx_model, self.mjx_data, origin, d,
+                                           geomgroup=groups, bodyexclude=self.spec.robot_body)
         return jax.vmap(cast_one)(dirs)
 
     def cast_lidar(self, origin, dirs2):
