@@ -5,7 +5,9 @@
 # same runs). VARIANTS: one line of XLA_FLAGS per variant (default: XLA's defaults, then while loops and conditionals
 # added to the command buffers); ORDER: indices into VARIANTS (default "1 2 2 1"; each variant's first process
 # compiles its chunk, the later ones read it from the cache). RUNS (default 48), EPISODES (default 160), REPEATS
-# (trainings per process, default 2), LIMIT (seconds per process, default 200). First, each variant's flags are
+# (trainings per process, default 2), LIMIT (seconds per process, default 200), SET_<i> (more NAME=VALUE config
+# fields for variant i's trainings, e.g. SET_2="coalesce_wait_steps=150"; VARIANTS may then repeat a line), PROBE=0
+# (no flag probe). First, each variant's flags are
 # parsed by a small program (XLA aborts on an unknown flag), whose output is kept. Each process's JSON and stamped
 # log are archived as $OUT/$TAG.tgz, after each process (so a call cut short keeps the processes that ended).
 set -u
@@ -21,6 +23,7 @@ f = jax.jit(lambda x: jax.lax.fori_loop(0, 100, lambda i, c: jnp.tanh(c @ w) / (
 print("probe ok", float(f(jnp.ones((256, 256))).sum()))'
 i=0
 for flags in "${variants[@]}"; do
+  [ "${PROBE:-1}" = 0 ] && break
   i=$((i + 1)); dump=/tmp/probe_dump_$i; rm -rf "$dump"
   (export XLA_FLAGS="$flags --xla_dump_to=$dump --xla_dump_hlo_as_text --xla_dump_hlo_module_re=.*lambda.*"
    echo "variant $i: XLA_FLAGS=$flags"; timeout 60 python -c "$probe" 2>&1 | tail -n 3
@@ -32,11 +35,12 @@ done
 n=0
 for i in ${ORDER:-1 2 2 1}; do
   n=$((n + 1)); tag="${n}_v${i}_${RUNS:-48}"; flags=${variants[$((i - 1))]:-}
-  echo "$tag: XLA_FLAGS=$flags" | tee "$OUT/$tag.flags"
+  set_var="SET_$i"; sets=${!set_var:-}
+  echo "$tag: XLA_FLAGS=$flags SET=$sets" | tee "$OUT/$tag.flags"
   (if [ -n "$flags" ]; then export XLA_FLAGS=$flags; else unset XLA_FLAGS; fi
    /usr/bin/time -f "$tag %e s wall" python "$here/stamp.py" timeout "${LIMIT:-200}" python -m rsprior_jax.bench \
      --sections state_update --repeats "${REPEATS:-2}" --episodes "${EPISODES:-160}" --modes coalesce --no-update-parts \
-     --set "num_seeds=${RUNS:-48}" --json "$OUT/$tag.json" > "$OUT/$tag.log" 2>&1 < /dev/null)
+     --set "num_seeds=${RUNS:-48}" $sets --json "$OUT/$tag.json" > "$OUT/$tag.log" 2>&1 < /dev/null)
   tail -n 2 "$OUT/$tag.log"
   tar czf "$DEST/${TAG:-flag_pairs}.tgz" -C "$(dirname "$OUT")" "$(basename "$OUT")"  # kept if a later one is cut
 done
