@@ -47,6 +47,7 @@ def test_bench_quick_json(tmp_path):
     assert tr["preset_config"]["episodes"] == 4 and tr["chunks"] >= 1 and tr["compile_s"] > 0
     assert tr["wall_s"] > tr["chunk_s_total"] > 0 and tr["amortised_steps_per_s"] > 0
     assert tr["env_steps"] == tr["chunks"] * tr["preset_config"]["chunk_steps"] * tr["preset_config"]["num_envs"] * 2
+    assert 0 < tr["budget_env_steps"] <= tr["env_steps"] and tr["budget_steps_per_s"] <= tr["amortised_steps_per_s"]
     assert tr["memory_analysis"] and tr["speedup_vs_sequential"] > 0 and tr["finished"]
     (runs,) = report["runs"]
     assert runs["num_runs"] == 2 and runs["runs_per_s"] > 0 and runs["speedup_vs_sequential_runs"] > 0
@@ -60,6 +61,9 @@ def test_bench_quick_json(tmp_path):
     assert su["at_once_over_in_turn"] > 0 and "State-Net update" in proc.stdout
     assert list(su["modes"]) == ["coalesce", "map"]  # --modes: these, in this order
     assert su["modes"]["map"]["speedup_vs_map"] == 1.0 and su["modes"]["coalesce"]["speedup_vs_map"] > 0
+    for m in su["modes"].values():
+        assert all(0 < t["budget_env_steps"] <= t["env_steps"] for t in m["trainings"])
+        assert 0 < m["budget_env_steps_per_s"]["median"] <= m["amortised_env_steps_per_s"]["median"]
     for phase in (r"state_update: at_once compiled in", r"state_update: coalesce training chunk compiled in",
                   r"state_update: map: training 1/", r"profile: training chunk compiled in",
                   r"profile: chunk \d+ \(with_update\) traced", r"profile: chunk \d+ \(\w+\) kernels ranked in"):
@@ -197,7 +201,8 @@ def test_state_update_without_the_event_parts(monkeypatch):
     monkeypatch.setattr(bsu, "make_train", lambda *a, **k: pytest.fail("the parts' trainer was built"))
     training = {"chunks": 3, "chunks_with_update": 1, "chunk_with_update_median_s": 0.5,
                 "chunk_without_update_median_s": None}
-    mode = {"num_runs": 2, "compile_s": 1.0, "amortised_env_steps_per_s": {"median": 5.0}, "trainings": [training]}
+    mode = {"num_runs": 2, "compile_s": 1.0, "amortised_env_steps_per_s": {"median": 5.0},
+            "budget_env_steps_per_s": {"median": 4.0}, "trainings": [training]}
     monkeypatch.setattr(bsu, "bench_state_update_modes", lambda config, **kw: {m: dict(mode) for m in kw["modes"]})
     seen = []
     res = bsu.bench_state_update(C.preset("tiny"), parts=False, modes=("map", "coalesce"), on_part=seen.append)
@@ -209,7 +214,7 @@ def test_state_update_without_the_event_parts(monkeypatch):
               "repeats": 1}
     table = bench._table({"device": device, "config": config, "versions": {"jax": "-", "mujoco": "-"}, "env": [],
                           "state_update": res})
-    row = r"^coalesce\s+2\s+1\.0\s+5\s+1\.00\s+3\s+1\s+0\.500\s+-\s+-$"  # one training: no repeats to compare
+    row = r"^coalesce\s+2\s+1\.0\s+5\s+4\s+1\.00\s+3\s+1\s+0\.500\s+-\s+-$"  # one training: no repeats to compare
     assert "State-Net update (" not in table and re.search(row, table, re.MULTILINE), table
     twice = {"trainings": [training, training], "repeats_bit_identical": False}  # two repeats that differ
     res["modes"]["coalesce"] = {**res["modes"]["coalesce"], **twice}
@@ -240,3 +245,20 @@ def test_one_training_has_no_repeats_to_compare():
     assert repeats_bit_identical([{"params_sha256": "a"}]) is None
     assert repeats_bit_identical([{"params_sha256": "a"}, {"params_sha256": "a"}]) is True
     assert repeats_bit_identical([{"params_sha256": "a"}, {"params_sha256": "b"}]) is False
+
+
+def test_budget_env_steps_stop_at_each_runs_last_budget_episode():
+    """A finished run's steps count up to the step its last budget episode ended (its log's ``env_step``), not the
+    steps its envs take while the other runs finish; a run short of its budget counts all its steps."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from rsprior_jax.drivers.measure import budget_env_steps
+
+    log = np.array([[3, 5, 9], [4, 7, 0]], np.int32)  # run 1 has done 2 of its 3 episodes
+    runs = SimpleNamespace(episode_log={"env_step": log}, episodes=np.array([3, 2]), env_steps=np.array([12, 11]))
+    assert budget_env_steps(runs, episodes=3, num_envs=4) == (9 + 11) * 4
+    runs.episodes = np.array([3, 3])
+    runs.episode_log = {"env_step": np.array([[3, 5, 9], [4, 7, 10]], np.int32)}
+    assert budget_env_steps(runs, episodes=3, num_envs=4) == (9 + 10) * 4

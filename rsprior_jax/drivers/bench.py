@@ -19,9 +19,11 @@ Training (``--sections train``): the full training program of the chosen preset
 (``--preset``; default for a GPU, ``tiny`` with ``--quick``) is compiled (timed), then run to
 its episode budget (the 1200-episode env1 run on the default preset); reported are the wall
 time including compile, the amortised env-steps/s over the whole run (State-Net updates
-included at their schedule), the median chunk rate after two warm-up chunks, and peak device
-memory. ``--sections runs`` trains the same budget with several numbers of vmapped runs
-(``--runs``) and reports runs/s. The sequential training baseline
+included at their schedule; every lockstep slot of every chunk counted), the env-steps/s of the runs'
+budgets alone (``budget_steps_per_s``: each run's steps up to its last budget episode; a run done
+before the others keeps stepping until the last is done, ``measure.budget_env_steps``), the median
+chunk rate after two warm-up chunks, and peak device memory. ``--sections runs`` trains the same
+budget with several numbers of vmapped runs (``--runs``) and reports runs/s. The sequential training baseline
 (``baseline.SequentialLearner``: one CPU MuJoCo env, NumPy replay, the same nets
 jitted per call) runs ``--seq-train-steps`` steps; its State-Net update is timed apart and
 amortised at the trainer's schedule, and its 1200-episode wall time is extrapolated from the
@@ -37,7 +39,9 @@ State-Net updates of the preset's schedule) runs under each of ``state_update_mo
 "coalesce" (``--modes`` picks them and their order) in the same process, from the same initial state:
 each chunk compiled ahead of time (timed), two warm-up chunks, then the training timed up to
 ``min(--repeats, 3)`` times (median); reported per mode are the amortised env-steps/s (env steps the
-runs took, a waiting run's steps not counted, over the chunks' wall time), the lockstep steps, the
+runs took, a waiting run's steps not counted, over the chunks' wall time), the same of the runs' budgets
+alone (``budget_env_steps_per_s``: not the steps a run takes after its last budget episode while the others
+finish), the lockstep steps, the
 update events (chunks with a State-Net update, their median time and that of the chunks without),
 each run's episode count and State-Net updates, and a digest of the learned parameters per training
 (``repeats_bit_identical``: the repeats of one seed computed the same run bit for bit).
@@ -70,7 +74,15 @@ from rsprior_jax.drivers.baseline import SequentialNavEnv, run_sequential
 from rsprior_jax.drivers.bench_profile import bench_profile
 from rsprior_jax.drivers.bench_state_update import bench_state_update, check_state_update
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
-from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, positive_ints, program_memory, rates_of, versions
+from rsprior_jax.drivers.measure import (
+    WARMUP_RUNS,
+    budget_env_steps,
+    device_info,
+    positive_ints,
+    program_memory,
+    rates_of,
+    versions,
+)
 from rsprior_jax.rundir import atomic_write
 from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.train import init_args, make_train
@@ -149,6 +161,7 @@ def bench_train(config, seed: int = 0, warmup_chunks: int = WARMUP_RUNS) -> dict
                       limit=chunk_limit(config, trainer.env.config.max_steps)).runs
     wall = time.perf_counter() - start
     lengths = np.asarray(runs.episode_log["length"])
+    in_budget = budget_env_steps(runs, config.episodes, config.num_envs)
     steady = times[warmup_chunks:] or times
     stats = jax.devices()[0].memory_stats() or {}
     shown = ("env", "env_overrides", "representation", "cache_features", "state_update_mode", "num_seeds", "num_envs",
@@ -157,6 +170,8 @@ def bench_train(config, seed: int = 0, warmup_chunks: int = WARMUP_RUNS) -> dict
             "compile_s": compile_s, "wall_s": wall, "chunks": len(times), "chunk_s_total": sum(times),
             "env_steps": steps_per_chunk * len(times),
             "amortised_steps_per_s": steps_per_chunk * len(times) / sum(times),
+            "budget_env_steps": in_budget,
+            "budget_steps_per_s": in_budget / sum(times),
             "steady_steps_per_s": rates_of(steady, steps_per_chunk),
             "mean_episode_length": float(lengths[lengths > 0].mean()),
             "runs_per_s": R / wall, "runs_per_s_excluding_compile": R / sum(times),
@@ -283,8 +298,10 @@ def _table(report) -> str:
         lines += ["", f"training {pc['env']} ({pc['representation']}, {pc['num_seeds']} runs x {pc['num_envs']} envs, "
                   f"{pc['episodes']} episodes, env overrides {dict(pc['env_overrides']) or 'none'}): "
                   f"compile {tr['compile_s']:.1f} s, wall {tr['wall_s']:.1f} s incl. compile, "
-                  f"amortised {tr['amortised_steps_per_s']:,.0f} env-steps/s, "
-                  f"steady median {tr['steady_steps_per_s']['median']:,.0f}, "
+                  f"amortised {tr['amortised_steps_per_s']:,.0f} env-steps/s"
+                  + (f" ({tr['budget_steps_per_s']:,.0f} in the runs' budgets), " if "budget_steps_per_s" in tr
+                     else ", ")
+                  + f"steady median {tr['steady_steps_per_s']['median']:,.0f}, "
                   f"peak memory {tr['peak_bytes_in_use'] / 2**20 if tr['peak_bytes_in_use'] else float('nan'):,.0f} MiB"
                   + (f", x{tr['speedup_vs_sequential']:,.2f} sequential" if tr.get("speedup_vs_sequential") else "")
                   + ("" if tr["finished"] else " (stopped at the chunk limit before the episode budget)")]
@@ -312,7 +329,8 @@ def _table(report) -> str:
                      + (f"; with per-run gates {su['at_once_batched_gates']['median_s']:.3f} s"
                         if "at_once_batched_gates" in su else "") + ")")
     if su:
-        lines.append(f"{'mode':<10}{'runs':>6}{'compile s':>11}{'env-steps/s':>14}{'x map':>7}{'chunks':>8}"
+        lines.append(f"{'mode':<10}{'runs':>6}{'compile s':>11}{'env-steps/s':>14}{'in budget/s':>13}{'x map':>7}"
+                     f"{'chunks':>8}"
                      f"{'w/ update':>11}{'s/chunk w/':>12}{'s/chunk w/o':>13}{'repeats equal':>15}")
         for mode, m in su.get("modes", {}).items():
             t = m["trainings"][0]
@@ -320,6 +338,8 @@ def _table(report) -> str:
             same = {True: "yes", False: "no"}.get(m.get("repeats_bit_identical"), "-")  # None: one training
             lines.append(f"{mode:<10}{m['num_runs']:>6}{m['compile_s']:>11.1f}"
                          f"{m['amortised_env_steps_per_s']['median']:>14,.0f}"
+                         + (f"{m['budget_env_steps_per_s']['median']:>13,.0f}" if "budget_env_steps_per_s" in m
+                            else f"{'-':>13}")
                          + (f"{m['speedup_vs_map']:>7.2f}" if "speedup_vs_map" in m else f"{'-':>7}")
                          + f"{t['chunks']:>8}{t['chunks_with_update']:>11}{fmt(t['chunk_with_update_median_s']):>12}"
                          f"{fmt(t['chunk_without_update_median_s']):>13}{same:>15}")

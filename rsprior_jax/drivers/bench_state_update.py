@@ -12,7 +12,7 @@ import numpy as np
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
-from rsprior_jax.drivers.measure import WARMUP_RUNS, device_info, note, timed_call
+from rsprior_jax.drivers.measure import WARMUP_RUNS, budget_env_steps, device_info, note, timed_call
 from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.state_learning import vmap_over_runs
 from rsprior_jax.train import init_args, make_train
@@ -127,6 +127,7 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
             runs = run_chunks(compiled, runs, on_chunk, signals=False, done=budget_reached(cfg.episodes),
                               limit=chunk_limit(cfg, trainer.env.config.max_steps)).runs
             env_steps = int(np.asarray(runs.env_steps).sum()) * cfg.num_envs
+            in_budget = budget_env_steps(runs, cfg.episodes, cfg.num_envs)
             total = sum(t for t, _ in chunks)
             with_update = [t for t, n in chunks if n]
             without = [t for t, n in chunks if not n]
@@ -134,6 +135,7 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
                 "chunks": len(chunks), "chunk_s_total": total, "env_steps": env_steps,
                 "lockstep_env_slots": len(chunks) * cfg.chunk_steps * cfg.num_envs * cfg.num_seeds,
                 "amortised_env_steps_per_s": env_steps / total,
+                "budget_env_steps": in_budget, "budget_env_steps_per_s": in_budget / total,
                 "chunks_with_update": len(with_update), "updates_per_chunk_with_update": [n for _, n in chunks if n],
                 "chunk_with_update_median_s": statistics.median(with_update) if with_update else None,
                 "chunk_without_update_median_s": statistics.median(without) if without else None,
@@ -143,6 +145,7 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
                 "params_sha256": tree_digest((runs.s_params, runs.q_params))})
             note(f"state_update: {mode}: training {repeat + 1}/{repeats}, {len(chunks)} chunks in {total:.1f} s")
         rates = [t["amortised_env_steps_per_s"] for t in trainings]
+        budget_rates = [t["budget_env_steps_per_s"] for t in trainings]
         out[mode] = {"state_update_mode": mode, "num_runs": cfg.num_seeds, "num_envs": cfg.num_envs,
                      "episodes": episodes, "chunk_steps": cfg.chunk_steps, "conv_impl": cfg.conv_impl,
                      "coalesce_wait_steps": cfg.coalesce_wait_steps if mode == "coalesce" else None,
@@ -150,6 +153,8 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
                      "compile_s": compile_s, "warmup_chunks": warmup_chunks,
                      "amortised_env_steps_per_s": {"median": statistics.median(rates), "min": min(rates),
                                                    "max": max(rates)},
+                     "budget_env_steps_per_s": {"median": statistics.median(budget_rates), "min": min(budget_rates),
+                                                "max": max(budget_rates)},
                      "repeats_bit_identical": repeats_bit_identical(trainings),
                      "trainings": trainings}
         if on_mode:

@@ -13,6 +13,7 @@ import sys
 import time
 
 import jax
+import numpy as np
 
 WARMUP_RUNS = 2
 _START = time.perf_counter()
@@ -42,6 +43,17 @@ def rates_of(times, n_steps) -> dict:
     """Wall times [s] of runs of `n_steps` env steps -> steps/s median, min, max."""
     rates = [n_steps / t for t in times]
     return {"median": statistics.median(rates), "min": min(rates), "max": max(rates)}
+
+
+def budget_env_steps(runs, episodes: int, num_envs: int) -> int:
+    """The env steps the runs took up to their budget's last episode (each run's step count when its `episodes`-th
+    episode ended, from its episode log; a run short of its budget, all its steps). Lockstep training keeps a
+    finished run's envs stepping, without DDQN updates, until the last run is done, and those steps are not part of
+    any run's budget."""
+    logged = np.asarray(runs.episode_log["env_step"])  # [R, episodes] the run's step count when each episode ended
+    done = np.asarray(runs.episodes)
+    steps = np.where(done >= episodes, logged[:, episodes - 1], np.asarray(runs.env_steps))
+    return int(steps.astype(np.int64).sum()) * num_envs
 
 
 def versions() -> dict:
