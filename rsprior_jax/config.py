@@ -96,10 +96,12 @@ class TrainConfig:
     computes: with ``coalesce_group=0`` a run's results are those of 'vmap' bit for bit; with G > 0, and 'vmap'
     against 'map', they agree within the float reassociation of the update. The default since 2026-12-22 ('map'
     and 'lax' before): with G = 4 and 'slices', 1.15x those at 10 runs, 1.64x at 48 (one 'map' training; H100)."""
-    coalesce_wait_steps: int = 50
+    coalesce_wait_steps: int = 150
     """'coalesce' mode: the most lockstep steps a due run waits for the others before the waiting runs update (0: no
     waiting, every due run updates at once, vmapped). A waiting run's steps are not env steps: its budget takes up
-    to this many lockstep steps more per State-Net update (``schedule.chunk_limit``).
+    to this many lockstep steps more per State-Net update (``schedule.chunk_limit``). 150 since 2026-12-24 (50
+    before): more runs update together, the same results; on one H200 11-12% less chunk time for a 48-run sweep,
+    1.09-1.12x the rate of a 10-run training (BENCHMARKS.md, hypotheses 20 and 21).
     """
     coalesce_group: int = 4
     """'coalesce' mode: 0, a release computes every run's update in one vmapped program (kept by the waiting runs);
