@@ -8,8 +8,10 @@ and the probe set done), when the sweep wrote its folder (the "sweep folder ... 
 own count S, the last stamped line, and the process's wall time (the "wall ... s" line of /usr/bin/time). With the
 results.csv beside the log (LOG with .csv for .log): the chunk's wall time (``chunk_wall_s``: the chunk's training with
 what was left of its compile), for a sweep of one chunk the time after it (``after_chunk_s``: the folder line less the
-chunk's start and its time), and a digest of every run's results less the timing columns, so sweeps that trained the
-same runs show the same digest. A field the log does not show is left out.
+chunk's start and its time), a digest of every run's results less the timing columns, so sweeps that trained the
+same runs show the same digest, and (where the table has ``budget_env_steps``) the runs' env steps in their budgets
+over the chunks' wall time (what was left of the compile included), the training rate at the sweep's size. A field
+the log does not show is left out.
 """
 
 import csv
@@ -43,8 +45,13 @@ def results(path) -> dict:
     h = hashlib.sha256()
     for row in rows:
         h.update(repr(sorted((k, v) for k, v in row.items() if k not in TIMING)).encode())
-    return {"chunk_wall_s": sorted({float(r["chunk_wall_s"]) for r in rows}), "results_sha256": h.hexdigest()[:16],
-            "mean_success_rate": round(sum(float(r["success_rate"]) for r in rows) / len(rows), 4)}
+    out = {"chunk_wall_s": sorted({float(r["chunk_wall_s"]) for r in rows}), "results_sha256": h.hexdigest()[:16],
+           "mean_success_rate": round(sum(float(r["success_rate"]) for r in rows) / len(rows), 4)}
+    if rows and rows[0].get("budget_env_steps"):  # the runs' env steps in their budgets over the chunks' wall
+        walls = {r["chunk"]: float(r["chunk_wall_s"]) for r in rows}
+        out["budget_env_steps"] = sum(int(r["budget_env_steps"]) for r in rows)
+        out["budget_env_steps_per_s"] = round(out["budget_env_steps"] / sum(walls.values()), 1)
+    return out
 
 
 def main(paths) -> dict:

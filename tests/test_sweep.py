@@ -272,6 +272,8 @@ def test_point_sweep_names_points_and_keeps_diagnostics(tmp_path, monkeypatch, c
     for (p, s), row in rows.items():
         res = json.loads((out / "runs" / f"run_{int(p) * 2 + int(s):05d}.json").read_text())
         assert res["point_name"] == row["point_name"] and res["state_updates"] >= 1
+        # the run's env steps up to its 16th episode (4 envs a lockstep step): in results.csv and the run's file
+        assert int(row["budget_env_steps"]) == res["budget_env_steps"] > 0 and res["budget_env_steps"] % 4 == 0
         assert set(res["diagnostics"]) == set(DIAGNOSTICS)
         assert all(v is not None and np.isfinite(v) for v in res["diagnostics"].values()), res["diagnostics"]
         assert all(np.isfinite(float(row[k])) for k in sweep_report.DIAGNOSTIC_COLUMNS.values())

@@ -45,15 +45,20 @@ def rates_of(times, n_steps) -> dict:
     return {"median": statistics.median(rates), "min": min(rates), "max": max(rates)}
 
 
+def run_budget_env_steps(logged_steps, done, env_steps, episodes: int, num_envs: int) -> np.ndarray:
+    """[R] the env steps each run took up to its budget's last episode: its step count when its `episodes`-th
+    episode ended (`logged_steps` [R, episodes]: the episode log's ``env_step``; `done` [R]: episodes completed), or,
+    short of its budget, all its steps (`env_steps` [R]), times `num_envs`. Lockstep training keeps a finished
+    run's envs stepping, without DDQN updates, until the last run is done; those steps are in no run's budget."""
+    logged_steps, done = np.asarray(logged_steps), np.asarray(done)
+    steps = np.where(done >= episodes, logged_steps[:, episodes - 1], np.asarray(env_steps))
+    return steps.astype(np.int64) * num_envs
+
+
 def budget_env_steps(runs, episodes: int, num_envs: int) -> int:
-    """The env steps the runs took up to their budget's last episode (each run's step count when its `episodes`-th
-    episode ended, from its episode log; a run short of its budget, all its steps). Lockstep training keeps a
-    finished run's envs stepping, without DDQN updates, until the last run is done, and those steps are not part of
-    any run's budget."""
-    logged = np.asarray(runs.episode_log["env_step"])  # [R, episodes] the run's step count when each episode ended
-    done = np.asarray(runs.episodes)
-    steps = np.where(done >= episodes, logged[:, episodes - 1], np.asarray(runs.env_steps))
-    return int(steps.astype(np.int64).sum()) * num_envs
+    """The runs' env steps in their budgets, all runs together (``run_budget_env_steps``)."""
+    return int(run_budget_env_steps(runs.episode_log["env_step"], runs.episodes, runs.env_steps, episodes,
+                                    num_envs).sum())
 
 
 def versions() -> dict:

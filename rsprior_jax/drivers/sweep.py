@@ -65,6 +65,7 @@ from rsprior_jax.bound_jit import BoundJit
 from rsprior_jax.drivers import plots
 from rsprior_jax.drivers.ahead import chunk_ahead, trainer_identity
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
+from rsprior_jax.drivers.measure import run_budget_env_steps
 from rsprior_jax.drivers.memory import auto_chunk_size, one_run, tree_bytes
 from rsprior_jax.drivers.sweep_grid import grid_points, parse_grid, parse_points, point_label
 from rsprior_jax.drivers.sweep_report import CURVE_WINDOW, WINDOW, write_report
@@ -315,6 +316,8 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
         eplog = {f: _to_host(runs.episode_log[f]) for f in LOG_FIELDS}
         diagnostics = {k: _to_host(runs.diagnostics[k]) for k in DIAGNOSTICS}
         state_updates = _to_host(runs.state_updates)
+        in_budget = run_budget_env_steps(eplog["env_step"], episodes, _to_host(runs.env_steps),
+                                         sweep.config.episodes, sweep.config.num_envs)
         # A representation without State-Net updates has no diagnostics: its probe R^2 is measured now.
         probes = None if sweep.config.representation in C.STATE_UPDATED else \
             {k: _to_host(v) for k, v in trainer.probe_scores(runs).items()}
@@ -327,6 +330,7 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                            chunk=members[0], chunk_runs=len(members), chunk_wall_s=wall,
                            wall_s_per_run=wall / len(members), hypers=sweep.run_hypers(r),
                            point_name=sweep.point_names[r // sweep.seeds], state_updates=int(state_updates[i]),
+                           budget_env_steps=int(in_budget[i]),
                            diagnostics={k: float(diagnostics[k][i]) for k in DIAGNOSTICS})
                 if probes is not None:
                     res["probe_scores"] = {k: float(v[i]) for k, v in probes.items()}

@@ -17,15 +17,16 @@ from rsprior_jax.train import DIAGNOSTICS
 
 # chunk: the first run of the chunk a run was trained in; chunk_wall_s: that chunk's wall time
 # (compile included); wall_s_per_run: chunk_wall_s over the chunk's real (unpadded) runs.
-# state_updates: the run's State-Net updates; then train.DIAGNOSTICS of its last one (NaN before the
-# first). For a representation without State-Net updates the probe_r2_* columns hold the final probe
-# scores (Trainer.probe_scores) instead.
+# state_updates: the run's State-Net updates; budget_env_steps: its env steps up to its last budget
+# episode (measure.run_budget_env_steps: not those its envs take while the chunk's other runs finish);
+# then train.DIAGNOSTICS of its last one (NaN before the first). For a representation without
+# State-Net updates the probe_r2_* columns hold the final probe scores (Trainer.probe_scores) instead.
 # A diagnostic named like a hyperparameter (the measured mask fractions dynamics_pair_frac and causality_pair_frac,
 # beside the hyperparameters that set them) gets the column NAME_measured, so that neither overwrites the other.
 DIAGNOSTIC_COLUMNS = {k: f"{k}_measured" if k in C.DEFAULT_HYPERS else k for k in DIAGNOSTICS}
 RESULT_COLUMNS = ("point", "point_name", "seed", "success_rate", "crash_ratio", "mean_return", "return_auc",
                   "episodes", "diverged", "chunk", "chunk_runs", "chunk_wall_s", "wall_s_per_run", "state_updates",
-                  *DIAGNOSTIC_COLUMNS.values())
+                  "budget_env_steps", *DIAGNOSTIC_COLUMNS.values())
 _DIAGNOSTIC_OF = {column: k for k, column in DIAGNOSTIC_COLUMNS.items()}
 WINDOW = 100  # final success / crash / return: over each run's last WINDOW training episodes
 CURVE_WINDOW = 50  # the run files' success_curve / crash_curve: means per CURVE_WINDOW episodes
@@ -43,7 +44,7 @@ def run_row(res: dict, axes) -> dict:
     for c in RESULT_COLUMNS:
         if c in ("point", "seed", "episodes", "chunk", "chunk_runs", "diverged"):
             row[c] = res[c]
-        elif c == "state_updates":
+        elif c in ("state_updates", "budget_env_steps"):  # counts; empty where an older run file lacks them
             row[c] = res.get(c, "")
         elif c == "point_name":
             row[c] = res.get(c, str(res["point"]))
