@@ -101,8 +101,7 @@ class TrainConfig:
     waiting, every due run updates at once, vmapped). A waiting run's steps are not env steps: its budget takes up
     to this many lockstep steps more per State-Net update (``schedule.chunk_limit``). 150 since 2026-12-24 (50
     before): more runs update together, the same results; on one H200 11-12% less chunk time for a 48-run sweep,
-    1.09-1.12x the rate of a 10-run training (BENCHMARKS.md, hypotheses 20 and 21).
-    """
+    1.09-1.12x the rate of a 10-run training (BENCHMARKS.md, hypotheses 20 and 21)."""
     coalesce_group: int = 4
     """'coalesce' mode: 0, a release computes every run's update in one vmapped program (kept by the waiting runs);
     G > 0, only the waiting runs', gathered G at a time into a G-wide vmapped program (ceil(waiting / G) of them;

@@ -195,7 +195,7 @@ def test_state_update_without_the_event_parts(monkeypatch):
     import pytest
 
     from rsprior_jax import config as C
-    from rsprior_jax.drivers import bench, bench_state_update as bsu
+    from rsprior_jax.drivers import bench, bench_state_update as bsu, bench_table
 
     assert bench.parse_args([]).update_parts and not bench.parse_args(["--no-update-parts"]).update_parts
     monkeypatch.setattr(bsu, "make_train", lambda *a, **k: pytest.fail("the parts' trainer was built"))
@@ -212,13 +212,13 @@ def test_state_update_without_the_event_parts(monkeypatch):
     device = {"device_kind": "cpu", "platform": "cpu", "device_count": 1, "host_processor": "x86_64", "host_cpus": 2}
     config = {"env": "env1", "n_beams": 40, "camera_width": 32, "camera_height": 24, "substeps": 4, "scan_length": 1,
               "repeats": 1}
-    table = bench._table({"device": device, "config": config, "versions": {"jax": "-", "mujoco": "-"}, "env": [],
+    table = bench_table.table({"device": device, "config": config, "versions": {"jax": "-", "mujoco": "-"}, "env": [],
                           "state_update": res})
     row = r"^coalesce\s+2\s+1\.0\s+5\s+4\s+1\.00\s+3\s+1\s+0\.500\s+-\s+-$"  # one training: no repeats to compare
     assert "State-Net update (" not in table and re.search(row, table, re.MULTILINE), table
     twice = {"trainings": [training, training], "repeats_bit_identical": False}  # two repeats that differ
     res["modes"]["coalesce"] = {**res["modes"]["coalesce"], **twice}
-    table = bench._table({"device": device, "config": config, "versions": {"jax": "-", "mujoco": "-"}, "env": [],
+    table = bench_table.table({"device": device, "config": config, "versions": {"jax": "-", "mujoco": "-"}, "env": [],
                           "state_update": res})
     assert re.search(row.replace(r"-\s+-$", r"-\s+no$"), table, re.MULTILINE), table
 
