@@ -12,7 +12,7 @@ import numpy as np
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers.loop import budget_reached, run_chunks
-from rsprior_jax.drivers.measure import WARMUP_RUNS, budget_env_steps, device_info, note, timed_call
+from rsprior_jax.drivers.measure import WARMUP_RUNS, budget_env_steps, device_info, note, spread, timed_call
 from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.state_learning import vmap_over_runs
 from rsprior_jax.train import init_args, make_train
@@ -144,17 +144,13 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
                 "run_env_steps": np.asarray(runs.env_steps).tolist(),
                 "params_sha256": tree_digest((runs.s_params, runs.q_params))})
             note(f"state_update: {mode}: training {repeat + 1}/{repeats}, {len(chunks)} chunks in {total:.1f} s")
-        rates = [t["amortised_env_steps_per_s"] for t in trainings]
-        budget_rates = [t["budget_env_steps_per_s"] for t in trainings]
         out[mode] = {"state_update_mode": mode, "num_runs": cfg.num_seeds, "num_envs": cfg.num_envs,
                      "episodes": episodes, "chunk_steps": cfg.chunk_steps, "conv_impl": cfg.conv_impl,
                      "coalesce_wait_steps": cfg.coalesce_wait_steps if mode == "coalesce" else None,
                      "coalesce_group": cfg.coalesce_group if mode == "coalesce" else None,
                      "compile_s": compile_s, "warmup_chunks": warmup_chunks,
-                     "amortised_env_steps_per_s": {"median": statistics.median(rates), "min": min(rates),
-                                                   "max": max(rates)},
-                     "budget_env_steps_per_s": {"median": statistics.median(budget_rates), "min": min(budget_rates),
-                                                "max": max(budget_rates)},
+                     "amortised_env_steps_per_s": spread([t["amortised_env_steps_per_s"] for t in trainings]),
+                     "budget_env_steps_per_s": spread([t["budget_env_steps_per_s"] for t in trainings]),
                      "repeats_bit_identical": repeats_bit_identical(trainings),
                      "trainings": trainings}
         if on_mode:

@@ -39,10 +39,14 @@ def positive_ints(flag: str, example: str):
     return parse
 
 
+def spread(values) -> dict:
+    """Median, min and max of `values`."""
+    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
+
+
 def rates_of(times, n_steps) -> dict:
     """Wall times [s] of runs of `n_steps` env steps -> steps/s median, min, max."""
-    rates = [n_steps / t for t in times]
-    return {"median": statistics.median(rates), "min": min(rates), "max": max(rates)}
+    return spread([n_steps / t for t in times])
 
 
 def run_budget_env_steps(logged_steps, done, env_steps, episodes: int, num_envs: int) -> np.ndarray:
