@@ -130,6 +130,23 @@ def _interval(row: np.ndarray) -> tuple[float, float]:
     return float(row[0]), float(row[1])
 
 
+def _once_per_resample(func: Callable) -> Callable:
+    """`func` of one bootstrap, computed once per distinct resample: a resample equal to an earlier one (the same
+    values in the same order, every arm) gets that one's result. `func` is a function of its arrays alone, so the
+    intervals are the same bit for bit; with few seeds most of the draws repeat (3 seeds: 27 orderings for 2,000
+    draws), and the bootstrap's time is then mostly rliable's resampling."""
+    results: dict = {}
+
+    def once(*arrays):
+        key = tuple((a.shape, a.dtype.str, a.tobytes()) for a in arrays)
+        hit = results.get(key)
+        if hit is None:
+            hit = results[key] = func(*arrays)
+        return hit
+
+    return once
+
+
 _CI_MEMO: dict = {}
 _CI_MEMO_SIZE = 4096
 
@@ -151,7 +168,7 @@ def _interval_estimates(what: tuple, arms: Sequence[np.ndarray], func: Callable,
         scores = arms[0] if len(arms) == 1 else list(arms)
         with _numpy_seed(seed):
             _, cis = _rly.library.get_interval_estimates(
-                {"x": scores}, func, reps=reps, confidence_interval_size=CONFIDENCE)
+                {"x": scores}, _once_per_resample(func), reps=reps, confidence_interval_size=CONFIDENCE)
         hit = np.asarray(cis["x"])
         if len(_CI_MEMO) >= _CI_MEMO_SIZE:
             _CI_MEMO.pop(next(iter(_CI_MEMO)))

@@ -46,6 +46,42 @@ def test_the_iqm_and_its_intervals_are_rliables_bit_for_bit():
         assert (got["mean_ci"], got["iqm_ci"]) == (tuple(cis["x"][:, 0]), tuple(cis["x"][:, 1]))
 
 
+def test_a_repeated_resample_is_computed_once_and_the_intervals_stay_rliables():
+    """Three seeds: 27 orderings of a resample for REPS draws. Each distinct one is computed once; the intervals of
+    a summary and of a comparison are those of rliable's own bootstrap bit for bit."""
+    import rliable.library
+    import rliable.metrics as m
+
+    a, b = [0.31, 0.9, 0.12], [0.2, 0.45, 0.5]
+    calls = []
+
+    def both(s):
+        calls.append(1)
+        return np.array([m.aggregate_mean(s), m.aggregate_iqm(s)])
+
+    once = stats._once_per_resample(both)
+    with stats._numpy_seed(3):
+        _, cis = rliable.library.get_interval_estimates({"x": np.reshape(a, (3, 1))}, once, reps=REPS,
+                                                        confidence_interval_size=stats.CONFIDENCE)
+    assert len(calls) <= 27 + 1  # the distinct resamples, and the point estimate
+    with stats._numpy_seed(3):
+        _, want = rliable.library.get_interval_estimates({"x": np.reshape(a, (3, 1))}, both, reps=REPS,
+                                                         confidence_interval_size=stats.CONFIDENCE)
+    np.testing.assert_array_equal(cis["x"], want["x"])
+
+    stats._CI_MEMO.clear()
+    got = stats.summarize_seeds(a, reps=REPS, seed=3)
+    assert (got["mean_ci"], got["iqm_ci"]) == (tuple(want["x"][:, 0]), tuple(want["x"][:, 1]))
+    got = stats.compare(a, b, statistic="iqm", reps=REPS, seed=3)
+    xa, xb = np.reshape(a, (3, 1)), np.reshape(b, (3, 1))
+    three = lambda x, y: np.array([m.probability_of_improvement(x, y), m.aggregate_mean(x) - m.aggregate_mean(y),
+                                   m.aggregate_iqm(x) - m.aggregate_iqm(y)])
+    with stats._numpy_seed(3):
+        _, want = rliable.library.get_interval_estimates({"x": [xa, xb]}, three, reps=REPS,
+                                                         confidence_interval_size=stats.CONFIDENCE)
+    assert (got["ci"], got["mean_diff_ci"], got["diff_ci"]) == tuple(tuple(want["x"][:, i]) for i in range(3))
+
+
 def test_intervals_contain_the_point_estimates_and_lie_within_the_data():
     s = stats.summarize_seeds(EIGHT, reps=REPS)
     for key in ("mean", "iqm"):
