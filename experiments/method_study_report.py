@@ -20,7 +20,7 @@ import os
 import numpy as np
 from scipy.stats import spearmanr
 
-from rsprior_jax import stats
+from rsprior_jax import stats, stats_text
 
 PROBES = ("probe_r2_x", "probe_r2_y", "probe_r2_cos", "probe_r2_sin", "probe_r2_distance", "probe_r2_heading")
 
@@ -147,8 +147,8 @@ def main(argv=None):
     for name, s in sorted(summary.items(), key=lambda kv: -kv[1]["success"]["mean"]):
         sc, cr, pr = s["success"], s["crash"], s["probe"]
         pi = s.get("vs_baseline", {}).get("prob_improvement")
-        cells = [name, str(sc["n"]), stats.fmt_interval(sc["mean"], sc["mean_ci"]), fmt(sc["iqm"]),
-                 fmt(s["std_success"]), fmt(s["worst_success"]), stats.fmt_interval(cr["mean"], cr["mean_ci"]),
+        cells = [name, str(sc["n"]), stats_text.fmt_interval(sc["mean"], sc["mean_ci"]), fmt(sc["iqm"]),
+                 fmt(s["std_success"]), fmt(s["worst_success"]), stats_text.fmt_interval(cr["mean"], cr["mean_ci"]),
                  fmt(pi), fmt(pr["probe_r2_heading"]), f"{fmt(pr['probe_r2_cos'])}/{fmt(pr['probe_r2_sin'])}",
                  fmt(pr["probe_r2_distance"]), ", ".join(f"{v:.2f}" for v in sc["per_seed"])]
         lines.append("| " + " | ".join(cells) + " |")

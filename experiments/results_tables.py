@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from rsprior_jax import stats
+from rsprior_jax import stats, stats_text
 from rsprior_jax.drivers import claims as K
 from rsprior_jax.drivers import experiments as X
 
@@ -34,10 +34,10 @@ def experiment_table(summary: dict) -> str:
         crash = stats.summarize_seeds(K.per_seed(summary, name, "last_crash"))
         pcs = [K.per_seed(summary, name, f"{source}.n_components") for source in K.SOURCES]
         cells = [f"`{name}`", X.EXPERIMENTS[name]["about"].replace("|", "\\|"),
-                 stats.fmt_interval(success["mean"], success["mean_ci"]), stats.fmt_interval(success["iqm"]),
-                 stats.fmt_per_seed(success["per_seed"]), stats.fmt_interval(crash["mean"], crash["mean_ci"]),
-                 stats.fmt_per_seed(crash["per_seed"]), stats.fmt_interval(r["eval_success_mean"]),
-                 stats.fmt_interval(r["eval_crash_mean"]), *(stats.fmt_per_seed(v, 0) for v in pcs),
+                 stats_text.fmt_interval(success["mean"], success["mean_ci"]), stats_text.fmt_interval(success["iqm"]),
+                 stats_text.fmt_per_seed(success["per_seed"]), stats_text.fmt_interval(crash["mean"], crash["mean_ci"]),
+                 stats_text.fmt_per_seed(crash["per_seed"]), stats_text.fmt_interval(r["eval_success_mean"]),
+                 stats_text.fmt_interval(r["eval_crash_mean"]), *(stats_text.fmt_per_seed(v, 0) for v in pcs),
                  f"{r['wall_s']:.0f}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

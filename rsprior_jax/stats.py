@@ -11,7 +11,8 @@ component count...). This module turns them into
 - a verdict on a claim from its interval (`verdict`, `claim_row`),
 - a bootstrap band over seeds for learning curves (`curve_band`),
 - performance profiles (`performance_profile`),
-- one way to print a value with its interval ("0.80 [0.71, 0.88]": `fmt_interval`).
+- and, in ``rsprior_jax.stats_text``, one way to print a value with its interval ("0.80 [0.71, 0.88]":
+  `fmt_interval`).
 
 The bootstrap and the aggregates are rliable's (`rliable.library.get_interval_estimates`,
 `rliable.metrics.aggregate_mean` / `aggregate_iqm` / `probability_of_improvement`,
@@ -40,6 +41,8 @@ import math
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
+
+from rsprior_jax.stats_text import fmt_interval
 
 class _Rliable:
     """rliable, imported on first use (it pulls in arch and pandas). ``iqm``: its ``aggregate_iqm`` (scipy's trim_mean)
@@ -407,60 +410,3 @@ def performance_profile(values_by_arm: Mapping[str, Sequence[float]], taus,
             prof, cis = _rly.library.create_performance_profile({arm: x}, taus, reps=reps)
         out[arm] = dict(profile=prof[arm], lo=cis[arm][0], hi=cis[arm][1], n=x.shape[0])
     return out
-
-
-# ---- formatting -------------------------------------------------------------------------
-
-def fmt_interval(value: float, interval: Sequence[float] | None = None, digits: int = 2) -> str:
-    """'0.80 [0.71, 0.88]' (or '0.80' without an interval; 'n/a' for NaN)."""
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "n/a"
-    text = f"{value:.{digits}f}"
-    if interval is None:
-        return text
-    lo, hi = interval
-    if math.isnan(lo) or math.isnan(hi):
-        return f"{text} [n/a]"
-    return f"{text} [{lo:.{digits}f}, {hi:.{digits}f}]"
-
-
-def fmt_per_seed(per_seed: Sequence[float], digits: int = 2) -> str:
-    """'0.17, 0.91, 0.50' (NaN as 'nan')."""
-    return ", ".join("nan" if math.isnan(v) else f"{v:.{digits}f}" for v in per_seed)
-
-
-def summary_cells(summary: dict, digits: int = 2) -> dict:
-    """Markdown cells of a `summarize_seeds` result: mean, iqm (each with its interval),
-    per_seed, n (with '+k NaN' and a flag for a single seed)."""
-    n = f"{summary['n']}" + (f" (+{summary['n_nan']} NaN)" if summary["n_nan"] else "")
-    if summary["single_seed"]:
-        n += " (one seed: no interval)"
-    return dict(mean=fmt_interval(summary["mean"], summary["mean_ci"], digits),
-                iqm=fmt_interval(summary["iqm"], summary["iqm_ci"], digits),
-                per_seed=fmt_per_seed(summary["per_seed"], digits), n=n)
-
-
-def summary_csv_fields(summary: dict, prefix: str) -> dict:
-    """Flat CSV columns of a `summarize_seeds` result: {prefix}_mean, _mean_lo, _mean_hi,
-    _iqm, _iqm_lo, _iqm_hi, _n, _n_nan, _per_seed (values joined by ';')."""
-    return {
-        f"{prefix}_mean": summary["mean"], f"{prefix}_mean_lo": summary["mean_ci"][0],
-        f"{prefix}_mean_hi": summary["mean_ci"][1], f"{prefix}_iqm": summary["iqm"],
-        f"{prefix}_iqm_lo": summary["iqm_ci"][0], f"{prefix}_iqm_hi": summary["iqm_ci"][1],
-        f"{prefix}_n": summary["n"], f"{prefix}_n_nan": summary["n_nan"],
-        f"{prefix}_per_seed": ";".join(repr(float(v)) for v in summary["per_seed"]),
-    }
-
-
-def claims_table_markdown(rows: Sequence[dict], digits: int = 2) -> str:
-    """A Markdown table of `claim_row` results (claim, quantity, measured, P(a beats b),
-    rule, seeds, verdict), followed by nothing else; put VERDICT_RULE_MD above it."""
-    lines = ["| claim | quantity | measured [95% CI] | P(a beats b) [95% CI] | rule | seeds | verdict |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
-    for r in rows:
-        pi = "-" if r["prob_improvement"] is None else fmt_interval(
-            r["prob_improvement"], r["prob_improvement_ci"], digits)
-        seeds = f"{r['n_a']}" if r["n_b"] is None else f"{r['n_a']} vs {r['n_b']}"
-        lines.append(f"| {r['claim']} | {r['quantity']} | {r['measured']} | {pi} | {r['rule']} "
-                     f"| {seeds} | **{r['verdict']}** |")
-    return "\n".join(lines) + "\n"

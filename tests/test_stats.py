@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rsprior_jax import stats
+from rsprior_jax import stats, stats_text
 
 REPS = 400  # enough for the properties tested; keeps the file to a few seconds
 EIGHT = [0.9, 0.1, 0.5, 0.3, 0.7, 0.2, 0.8, 0.4]
@@ -127,7 +127,7 @@ def test_one_seed_gives_the_value_as_its_interval_and_says_so():
     assert s["mean"] == s["iqm"] == 0.42
     assert s["mean_ci"] == s["iqm_ci"] == (0.42, 0.42)
     assert s["single_seed"] and s["n"] == 1
-    assert "one seed" in stats.summary_cells(s)["n"]
+    assert "one seed" in stats_text.summary_cells(s)["n"]
 
 
 def test_nan_runs_are_left_out_and_counted():
@@ -199,7 +199,7 @@ def test_claim_rows_one_arm_two_arms_and_one_seed():
     one = stats.claim_row("the true pose reaches 0.8", "success", [0.98, 1.0, 0.99, 0.97],
                           threshold=0.8, claimed_side="above", reps=REPS)
     assert one["verdict"] == "confirmed" and one["prob_improvement"] is None
-    assert one["measured"] == stats.fmt_interval(one["value"], one["ci"])
+    assert one["measured"] == stats_text.fmt_interval(one["value"], one["ci"])
     two = stats.claim_row("new priors beat the original ones", "success difference",
                           [0.17, 0.91, 0.50], [0.47, 0.91, 0.04], threshold=0.0, reps=REPS)
     assert two["verdict"] == "inconclusive"
@@ -213,7 +213,7 @@ def test_claim_rows_one_arm_two_arms_and_one_seed():
     assert pi["verdict"] == "confirmed" and pi["value"] == 1.0
     single = stats.claim_row("one seed", "success", [0.99], threshold=0.8, reps=REPS)
     assert single["verdict"] == "inconclusive"
-    table = stats.claims_table_markdown([one, two])
+    table = stats_text.claims_table_markdown([one, two])
     assert table.count("\n") == 4 and "**confirmed**" in table and "**inconclusive**" in table
 
 
@@ -233,15 +233,15 @@ def test_curve_band_brackets_the_mean_per_window():
 
 
 def test_formatting_is_one_shape_everywhere():
-    assert stats.fmt_interval(0.8, (0.71, 0.876)) == "0.80 [0.71, 0.88]"
-    assert stats.fmt_interval(0.8) == "0.80"
-    assert stats.fmt_interval(float("nan"), (0.1, 0.2)) == "n/a"
-    assert stats.fmt_interval(0.5, (float("nan"), float("nan"))) == "0.50 [n/a]"
+    assert stats_text.fmt_interval(0.8, (0.71, 0.876)) == "0.80 [0.71, 0.88]"
+    assert stats_text.fmt_interval(0.8) == "0.80"
+    assert stats_text.fmt_interval(float("nan"), (0.1, 0.2)) == "n/a"
+    assert stats_text.fmt_interval(0.5, (float("nan"), float("nan"))) == "0.50 [n/a]"
     s = stats.summarize_seeds([0.17, 0.91, 0.50], reps=REPS)
-    cells = stats.summary_cells(s)
+    cells = stats_text.summary_cells(s)
     assert cells["per_seed"] == "0.17, 0.91, 0.50"
     assert cells["mean"].startswith("0.53 [")
-    fields = stats.summary_csv_fields(s, "success")
+    fields = stats_text.summary_csv_fields(s, "success")
     assert fields["success_mean"] == s["mean"] and fields["success_n"] == 3
     assert [float(v) for v in fields["success_per_seed"].split(";")] == [0.17, 0.91, 0.50]
 

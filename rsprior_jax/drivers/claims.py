@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from rsprior_jax import stats
+from rsprior_jax import stats, stats_text
 from rsprior_jax.drivers import experiments as X
 
 SOURCES = ("own_rollouts", "probe_set")
@@ -128,7 +128,7 @@ def markdown(rows: list[dict], untested: list[dict]) -> str:
     shown = [dict(r, n_a=f"{r['n_a']} (paired)" if r["paired"] else r["n_a"], rule=r["rule"].replace("|", "\\|"))
              for r in rows]
     text = stats.VERDICT_RULE_MD + "\n" + NOTES_MD + "\n"
-    text += stats.claims_table_markdown(shown) if rows else "No claim's runs are in this report.\n"
+    text += stats_text.claims_table_markdown(shown) if rows else "No claim's runs are in this report.\n"
     if untested:
         text += ("\nNot tested here (their runs or analyses are not in this report): "
                  + "; ".join(f"{s['claim'].format(episodes='N')} ({s['study']})" for s in untested) + ".\n")

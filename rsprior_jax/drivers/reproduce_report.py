@@ -18,7 +18,7 @@ import os
 
 import numpy as np
 
-from rsprior_jax import rundir, stats
+from rsprior_jax import rundir, stats, stats_text
 from rsprior_jax.drivers import claims as K
 from rsprior_jax.drivers import experiments as X
 
@@ -95,7 +95,7 @@ def write_summary(out, results, analyses, transfer, alias, args, sitting, prev) 
 # ---- REPORT.md ------------------------------------------------------------------------------
 
 def _ci(agg: dict | None, which: str = "mean", digits: int = 2) -> str:
-    return "-" if agg is None else stats.fmt_interval(agg[which], agg[f"{which}_ci"], digits)
+    return "-" if agg is None else stats_text.fmt_interval(agg[which], agg[f"{which}_ci"], digits)
 
 
 def _range(sp: dict | None, digits: int = 2) -> str:
@@ -156,7 +156,7 @@ def _robustness_lines(name, rob, run) -> list[str]:
             value = f"{rob[k]:.1f} +- {rob.get(q + '_std', 0):.1f}"
         else:
             value = _ci(_summarize(per), digits=3)
-        lines.append(f"| {q.replace('_', ' ')} | {value} | {stats.fmt_per_seed(per)} | {defs.get(q, '')} |")
+        lines.append(f"| {q.replace('_', ' ')} | {value} | {stats_text.fmt_per_seed(per)} | {defs.get(q, '')} |")
     return lines + ["", f"![trajectories](analysis/{run}/robustness.png)", ""]
 
 
@@ -223,8 +223,9 @@ def write_report(out, studies, alias, runs, results, analyses, transfer, args, s
                   "| --- | --- | --- | --- |"]
         for name in names:
             r = results[alias[name]]
-            lines.append(f"| {name} | {stats.fmt_per_seed(r['last_success'])} | {stats.fmt_per_seed(r['last_crash'])} "
-                         f"| {stats.fmt_per_seed(r.get('eval_success', []))} |")
+            seeds = stats_text.fmt_per_seed
+            lines.append(f"| {name} | {seeds(r['last_success'])} | {seeds(r['last_crash'])} "
+                         f"| {seeds(r.get('eval_success', []))} |")
         curves = {name: rundir.read_episodes(os.path.join(args.runs_dir, alias[name])) for name in names}
         png = f"{study}_curves.png"
         plots.compare_curves(curves, os.path.join(fig_dir, png), title=study)

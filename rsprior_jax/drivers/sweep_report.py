@@ -10,8 +10,7 @@ import os
 import jax
 import numpy as np
 
-from rsprior_jax import config as C
-from rsprior_jax import stats
+from rsprior_jax import config as C, stats, stats_text
 from rsprior_jax.rundir import atomic_write, csv_text
 from rsprior_jax.train import DIAGNOSTICS
 
@@ -97,8 +96,8 @@ def write_report(sweep, out: str, heatmap_axes: tuple[str, str] | None = None) -
     point_rows = []
     for st in per_point:
         fields = {"point": st["index"], "point_name": st["name"], **{n: st["hypers"][n] for n in axes},
-                  **stats.summary_csv_fields(st["success"], "success"), "success_std": st["success_std"],
-                  "success_worst": st["success_worst"], **stats.summary_csv_fields(st["crash"], "crash"),
+                  **stats_text.summary_csv_fields(st["success"], "success"), "success_std": st["success_std"],
+                  "success_worst": st["success_worst"], **stats_text.summary_csv_fields(st["crash"], "crash"),
                   "crash_std": st["crash_std"], "probe_r2_heading_mean": st["heading_r2_mean"],
                   "return_auc_mean": st["return_auc_mean"], "diverged": st["diverged"]}
         pcols = tuple(fields)
@@ -122,15 +121,15 @@ def write_report(sweep, out: str, heatmap_axes: tuple[str, str] | None = None) -
     for rank, st in enumerate(ranked, 1):
         s_, c_ = st["success"], st["crash"]
         cells = [str(rank), st["name"], *(f"{st['hypers'][n]:g}" for n in axes),
-                 stats.fmt_interval(s_["mean"], s_["mean_ci"]), stats.fmt_interval(s_["iqm"], s_["iqm_ci"]),
-                 f2(st["success_std"]), f2(st["success_worst"]), stats.fmt_interval(c_["mean"], c_["mean_ci"]),
+                 stats_text.fmt_interval(s_["mean"], s_["mean_ci"]), stats_text.fmt_interval(s_["iqm"], s_["iqm_ci"]),
+                 f2(st["success_std"]), f2(st["success_worst"]), stats_text.fmt_interval(c_["mean"], c_["mean_ci"]),
                  f2(st["heading_r2_mean"]), f2(st["return_auc_mean"]), str(st["diverged"]),
-                 stats.fmt_per_seed(s_["per_seed"])]
+                 stats_text.fmt_per_seed(s_["per_seed"])]
         lines.append("| " + " | ".join(cells) + " |")
     best = ranked[0]
     settings = ", ".join(f"{n}={best['hypers'][n]:g}" for n in axes) or "the base hyperparameters"
     lines += ["", f"Best point: {best['name']} ({settings}; success "
-              f"{stats.fmt_interval(best['success']['mean'], best['success']['mean_ci'])}, "
+              f"{stats_text.fmt_interval(best['success']['mean'], best['success']['mean_ci'])}, "
               f"{best['success']['n']} seeds)."]
     if sweep.named is None:
         lines.append("Best weights: " + ", ".join(f"{n}={best['point'][n]:g}" for n in axes) + ".")
