@@ -44,6 +44,7 @@ import numpy as np
 
 from rsprior_jax.stats_text import fmt_interval
 
+
 class _Rliable:
     """rliable, imported on first use (it pulls in arch and pandas). ``iqm``: its ``aggregate_iqm`` (scipy's trim_mean)
     without scipy's per-call argument wrapper, 80% of a bootstrap's time; the same bits (tests/test_stats.py)."""
