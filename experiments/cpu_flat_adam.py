@@ -13,7 +13,6 @@ counts the compiled chunk's fusions, and times the chunks of each training, the 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import re
@@ -28,6 +27,7 @@ import optax
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from rsprior_jax import config as C  # noqa: E402
 from rsprior_jax import train  # noqa: E402
+from rsprior_jax.drivers.bench_state_update import tree_digest  # noqa: E402
 from rsprior_jax.drivers.loop import budget_reached, run_chunks  # noqa: E402
 from rsprior_jax.drivers.measure import versions  # noqa: E402
 from rsprior_jax.schedule import chunk_limit  # noqa: E402
@@ -40,13 +40,6 @@ def flat_adam(learning_rate):
 
 
 FORMS = {"tree": TREE, "flat": flat_adam}
-
-
-def digest(tree) -> str:
-    h = hashlib.sha256()
-    for leaf in jax.tree_util.tree_leaves(tree):
-        h.update(np.asarray(leaf).tobytes())
-    return h.hexdigest()[:16]
 
 
 class Form:
@@ -75,8 +68,9 @@ class Form:
                          limit=chunk_limit(self.cfg, self.trainer.env.config.max_steps))
         runs = res.runs
         self.times.append(sum(secs))
-        self.digests.append({"s_params": digest(runs.s_params), "q_params": digest(runs.q_params),
-                             "log": digest(runs.episode_log), "episodes": int(np.asarray(runs.episodes).sum())})
+        parts = {"s_params": runs.s_params, "q_params": runs.q_params, "log": runs.episode_log}
+        self.digests.append({**{k: tree_digest(v)[:16] for k, v in parts.items()},
+                             "episodes": int(np.asarray(runs.episodes).sum())})
 
 
 def main(argv=None):
