@@ -170,6 +170,21 @@ def _export(fn: Callable, args: tuple):
     return exported, box[0]
 
 
+def kept_result(name: str, identity: tuple, args: tuple, folder: str | None = None) -> Any | None:
+    """The result of the program ``lower`` keeps as `name` for `args` (arrays or ``jax.ShapeDtypeStruct`` trees), as a
+    tree of ``jax.ShapeDtypeStruct`` leaves, read from its kept file (no trace), or None where none is kept (or
+    readable). It is what ``jax.eval_shape`` of the program gives for `args`."""
+    folder = directory() if folder is None else folder
+    if folder is None:
+        return None
+    kept = _read(os.path.join(folder, key(name, identity, _shapes(args))))
+    if kept is None:
+        return None
+    exported, out_tree = kept
+    leaves = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in exported.out_avals]
+    return jax.tree_util.tree_unflatten(out_tree, leaves)
+
+
 def lower(name: str, fn: Callable, args: tuple, identity: tuple, donate_argnums: tuple = (),
           folder: str | None = None) -> Any:
     """``fn.lower(*args)`` (`fn` jitted, `args` arrays or ``jax.ShapeDtypeStruct`` trees) by way of a kept program:

@@ -165,6 +165,10 @@ def test_memory_check_names_size_and_limit():
     assert memory.check_fits(trainer, budget=int(need * memory.MEMORY_FACTOR) + 1) == need
     with pytest.raises(ValueError, match=r"3 seeds need about .* offers .*; use at most 2 seeds"):
         memory.check_fits(trainer, budget=int(need * memory.MEMORY_FACTOR * 2 / 3) + 1)
+    shapes = memory.state_shapes(trainer, 3)  # the shapes a caller already has (a kept init's) give the same check
+    assert memory.check_fits(trainer, budget=int(need * memory.MEMORY_FACTOR) + 1, shapes=shapes) == need
+    with pytest.raises(ValueError, match=r"use at most 2 seeds"):
+        memory.check_fits(trainer, budget=int(need * memory.MEMORY_FACTOR * 2 / 3) + 1, shapes=shapes)
 
 
 # --- typed parsing of every setting ------------------------------------------------------------------------------

@@ -11,7 +11,7 @@ import pytest
 
 from rsprior_jax import config as C
 from rsprior_jax import exports
-from rsprior_jax.drivers import runner
+from rsprior_jax.drivers import ahead, runner
 
 pytest.importorskip("flatbuffers")
 
@@ -51,6 +51,17 @@ def test_a_kept_program_computes_what_jit_computes_and_is_read_back(tmp_path, mo
     again = exports.lower("f", fn, _shapes(args), ("id",), folder=str(tmp_path)).compile()
     _equal(again(*args), fn(*args))
     assert os.listdir(tmp_path) == [kept]
+
+
+def test_a_kept_programs_result_shapes_are_eval_shapes(tmp_path):
+    fn, args = _fn(), _args()
+    assert exports.kept_result("f", ("id",), _shapes(args), folder=str(tmp_path)) is None  # nothing kept yet
+    exports.lower("f", fn, _shapes(args), ("id",), folder=str(tmp_path))
+    got, want = exports.kept_result("f", ("id",), _shapes(args), folder=str(tmp_path)), jax.eval_shape(fn, *args)
+    assert jax.tree_util.tree_structure(got) == jax.tree_util.tree_structure(want)
+    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want), strict=True):
+        assert (a.shape, a.dtype, a.weak_type) == (b.shape, b.dtype, b.weak_type)
+    assert exports.kept_result("f", ("other",), _shapes(args), folder=str(tmp_path)) is None
 
 
 def test_donated_arguments_stay_donated(tmp_path):
@@ -126,6 +137,8 @@ def test_a_run_from_kept_programs_is_the_run_traced_afresh(tmp_path, monkeypatch
     runner.train(config, C.hypers(), str(tmp_path / "exported"), seed=5, **quiet)
     assert sorted(n.split("-")[0] for n in os.listdir(store)) == ["chunk", "evaluate", "init"]
     monkeypatch.setattr(exports, "_export", lambda *_: pytest.fail("traced again although its files are kept"))
+    # the memory check and the chunk's shapes read the runs' shapes from init's kept program: init is not traced
+    monkeypatch.setattr(ahead, "_runs_of", lambda *_: pytest.fail("init traced although its program is kept"))
     runner.train(config, C.hypers(), str(tmp_path / "kept"), seed=5, **quiet)
     plain = _files(tmp_path / "plain")
     assert _files(tmp_path / "exported") == plain

@@ -92,10 +92,20 @@ def chunk_ahead(chunk, init, init_args, sharding=None, identity=None, runs=None)
             Compiling("init", init, *args, identity=identity))
 
 
-def compile_ahead(trainer, init_args, eval_key) -> Ahead:
+def runs_shapes(trainer, init_args):
+    """The shapes and dtypes of the runs ``trainer.init(*init_args)`` makes (``jax.ShapeDtypeStruct`` leaves), read
+    from ``init``'s kept program where there is one (``exports.kept_result``: a warm start traces nothing for them),
+    else ``jax.eval_shape``; nothing is computed."""
+    kept = exports.kept_result("init", trainer_identity(trainer), init_args)
+    return _runs_of(trainer.init, init_args) if kept is None else kept
+
+
+def compile_ahead(trainer, init_args, eval_key, runs=None) -> Ahead:
     """Start compiling `trainer`'s chunk (first: the longest), its ``init`` for `init_args` and its evaluation for the
-    runs ``trainer.init(*init_args)`` makes and a key like `eval_key`."""
-    runs, kept = _runs_of(trainer.init, init_args), trainer_identity(trainer)
+    runs ``trainer.init(*init_args)`` makes (`runs`: their shapes where the caller has them, ``runs_shapes``) and a
+    key like `eval_key`."""
+    runs = runs_shapes(trainer, init_args) if runs is None else runs
+    kept = trainer_identity(trainer)
     return Ahead(Compiling("chunk", trainer.chunk, runs, identity=kept, donate_argnums=(0,)),
                  Compiling("init", trainer.init, *init_args, identity=kept),
                  Compiling("evaluate", trainer.evaluate, runs, eval_key, identity=kept))

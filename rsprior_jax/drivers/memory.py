@@ -55,11 +55,12 @@ def _gib(n: float) -> str:
     return f"{n / 2**30:.1f} GiB" if n >= 2**28 else f"{n / 2**20:.0f} MiB"
 
 
-def check_fits(trainer, budget: int | None = None) -> int:
+def check_fits(trainer, budget: int | None = None, shapes=None) -> int:
     """Raise ValueError (one sentence naming the size and the limit) if the state of ``trainer.config.num_seeds``
-    runs, times ``MEMORY_FACTOR``, exceeds `budget` (default: ``device_budget_bytes(0.5)``); else its bytes."""
+    runs, times ``MEMORY_FACTOR``, exceeds `budget` (default: ``device_budget_bytes(0.5)``); else its bytes.
+    `shapes`: that state's shapes where the caller has them (``jax.ShapeDtypeStruct`` leaves), else ``state_shapes``."""
     R = trainer.config.num_seeds
-    need = state_bytes(trainer, R)
+    need = state_bytes(trainer, R) if shapes is None else tree_bytes(shapes)
     # One run trains on one device; on the CPU half of RAM: the rest is the host's.
     budget = device_budget_bytes(0.5) if budget is None else budget
     if need * MEMORY_FACTOR > budget:

@@ -19,7 +19,7 @@ import numpy as np
 from rsprior_jax import config as C
 from rsprior_jax import rundir
 from rsprior_jax.drivers import plots
-from rsprior_jax.drivers.ahead import compile_ahead
+from rsprior_jax.drivers.ahead import compile_ahead, runs_shapes
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import check_fits
 from rsprior_jax.rundir import LOSS_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, TrainingError, atomic_write, csv_text
@@ -114,7 +114,9 @@ def _start(config, hypers, out, seed, resume, overwrite, stop, log):
     if resume:
         config, hypers, seed = rundir.load_config(out)
     trainer = make_train(config)  # the arena (path, MJCF, sites) and the env options are checked here
-    check_fits(trainer)
+    args = init_args(config, hypers, seed)
+    shapes = runs_shapes(trainer, args)  # read from init's kept program on a warm start: no trace
+    check_fits(trainer, shapes=shapes)
     ckpt_dir = os.path.abspath(os.path.join(out, "checkpoints"))
     rows, timing, start = [], [], 0
     reader = None
@@ -140,8 +142,7 @@ def _start(config, hypers, out, seed, resume, overwrite, stop, log):
     try:
         if not resume:
             rundir.save_config(out, config, hypers, seed)
-        args = init_args(config, hypers, seed)
-        ahead = compile_ahead(trainer, args, _eval_key(seed))
+        ahead = compile_ahead(trainer, args, _eval_key(seed), runs=shapes)
         trainer.chunk.ready()  # the probe set explored while the chunk compiles (it compiles from its shapes)
         runs = ahead.init.get()(*args)
         if start:
