@@ -16,7 +16,8 @@ devices, JAX's configuration, and the arguments' shapes, dtypes, shardings and t
 (truncated, another JAX's format) is traced again and replaced; files are written whole (a temporary file renamed).
 Without a compile cache, or without ``flatbuffers`` (JAX's serialisation), and for a program that cannot be exported
 (a host callback), programs are lowered as before. ``kept_arrays`` keeps arrays this package computes as constants (the
-arena's probe set) the same way, as ``.npz`` files under the same kind of key.
+arena's probe set) the same way, as ``.npz`` files under the same kind of key, and ``kept_shapes`` a traced result's
+shapes (one sweep run's state).
 """
 
 from __future__ import annotations
@@ -154,6 +155,35 @@ def kept_arrays(name: str, identity: tuple, make: Callable[[], dict], folder: st
     except OSError:  # a cache folder that cannot be written
         pass
     return arrays
+
+
+def kept_shapes(name: str, identity: tuple, make: Callable[[], Any], folder: str | None = None) -> Any:
+    """``make()``, a tree of ``jax.ShapeDtypeStruct`` leaves this package traces (``jax.eval_shape`` of a program of
+    `identity`), kept beside the programs under the same kind of key (``key``, no arguments; a ``.shapes`` file of the
+    tree and each leaf's shape, dtype and weak type, pickled): read from `folder` (default
+    ``directory(programs=False)``) when it is there, else made and written there first; without a folder, made. A file
+    that cannot be read is made again and replaced. Shardings are not kept: `make` must give leaves without them."""
+    folder = directory(programs=False) if folder is None else folder
+    if folder is None:
+        return make()
+    path = os.path.join(folder, key(name, identity, ())[:-len(".bin")] + ".shapes")
+    try:
+        with open(path, "rb") as f:
+            tree, leaves = pickle.load(f)
+        return jax.tree_util.tree_unflatten(
+            tree, [jax.ShapeDtypeStruct(shape, np.dtype(dtype), weak_type=weak) for shape, dtype, weak in leaves])
+    except Exception:  # absent, or a partial or foreign file: made (again) and written
+        pass
+    shapes = make()
+    leaves, tree = jax.tree_util.tree_flatten(shapes)
+    if any(getattr(x, "sharding", None) is not None for x in leaves):
+        raise ValueError(f"kept shapes {name!r} must have no shardings.")
+    rows = [(tuple(x.shape), str(x.dtype), bool(x.weak_type)) for x in leaves]
+    try:
+        _write_with(path, lambda f: pickle.dump((tree, rows), f))
+    except OSError:  # a cache folder that cannot be written
+        pass
+    return shapes
 
 
 def _export(fn: Callable, args: tuple):

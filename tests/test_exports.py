@@ -64,6 +64,28 @@ def test_a_kept_programs_result_shapes_are_eval_shapes(tmp_path):
     assert exports.kept_result("f", ("other",), _shapes(args), folder=str(tmp_path)) is None
 
 
+def test_kept_shapes_are_read_back_the_same_and_a_broken_file_is_made_again(tmp_path):
+    fn, args = _fn(), _args()
+    made = []
+
+    def make():
+        made.append(1)
+        return jax.eval_shape(fn, *args)
+
+    first = exports.kept_shapes("s", ("id",), make, folder=str(tmp_path))
+    (name,) = os.listdir(tmp_path)
+    again = exports.kept_shapes("s", ("id",), make, folder=str(tmp_path))
+    assert len(made) == 1 and name.startswith("s-") and name.endswith(".shapes")
+    assert jax.tree_util.tree_structure(again) == jax.tree_util.tree_structure(first)
+    for a, b in zip(jax.tree_util.tree_leaves(again), jax.tree_util.tree_leaves(first), strict=True):
+        assert (a.shape, a.dtype, a.weak_type) == (b.shape, b.dtype, b.weak_type)
+    exports.kept_shapes("s", ("other",), make, folder=str(tmp_path))
+    assert len(made) == 2 and len(os.listdir(tmp_path)) == 2
+    (tmp_path / name).write_bytes(b"not kept shapes")
+    exports.kept_shapes("s", ("id",), make, folder=str(tmp_path))
+    assert len(made) == 3 and os.path.getsize(tmp_path / name) > 20
+
+
 def test_donated_arguments_stay_donated(tmp_path):
     fn = jax.jit(lambda x, y: (x + y, y * 2), donate_argnums=0)
     x, y = jnp.ones((8, 8)), jnp.arange(64.0).reshape(8, 8)
@@ -162,8 +184,10 @@ def test_a_sweep_from_kept_programs_is_the_sweep_traced_afresh(tmp_path, monkeyp
     store = tmp_path / "traced"
     monkeypatch.setattr(exports, "directory", lambda programs=True: str(store))
     sweep.run_sweep(plan, str(tmp_path / "exported"), **quiet)
-    assert sorted(n.split("-")[0] for n in os.listdir(store)) == ["chunk", "init"]
+    assert sorted(n.split("-")[0] for n in os.listdir(store)) == ["chunk", "init", "one_run"]
     monkeypatch.setattr(exports, "_export", lambda *_: pytest.fail("traced again although its files are kept"))
+    from rsprior_jax.drivers import memory  # one run's state (the chunk size, the chunk's shapes) read, not traced
+    monkeypatch.setattr(memory, "state_shapes", lambda *_: pytest.fail("one run's state traced although it is kept"))
     sweep.run_sweep(plan, str(tmp_path / "kept"), **quiet)
     assert outcome("exported") == outcome("plain") and outcome("kept") == outcome("plain")
     assert len(outcome("plain")) == 2

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rsprior_jax import exports
 from rsprior_jax.config import DEFAULT_HYPERS
 from rsprior_jax.train import make_train
 
@@ -73,8 +74,12 @@ def check_fits(trainer, budget: int | None = None, shapes=None) -> int:
 
 def one_run(config):
     """One run's training state (replay, nets, optimisers, env, log) as ``jax.ShapeDtypeStruct`` leaves with a run
-    axis of 1, no compile. A run's state does not depend on how many runs train beside it."""
-    return state_shapes(make_train(config.replace(num_seeds=1)), 1)
+    axis of 1, no compile: traced once (``state_shapes``) and then read from the compile cache's folder
+    (``exports.kept_shapes``). A run's state does not depend on how many runs train beside it."""
+    from rsprior_jax.drivers.ahead import trainer_identity
+
+    trainer = make_train(config.replace(num_seeds=1))
+    return exports.kept_shapes("one_run", trainer_identity(trainer), lambda: state_shapes(trainer, 1))
 
 
 def bytes_per_run(config) -> int:
