@@ -31,6 +31,7 @@ import tempfile
 from typing import Any, Callable
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 _LIBRARIES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "numpy")
@@ -171,7 +172,7 @@ def kept_shapes(name: str, identity: tuple, make: Callable[[], Any], folder: str
         with open(path, "rb") as f:
             tree, leaves = pickle.load(f)
         return jax.tree_util.tree_unflatten(
-            tree, [jax.ShapeDtypeStruct(shape, np.dtype(dtype), weak_type=weak) for shape, dtype, weak in leaves])
+            tree, [jax.ShapeDtypeStruct(shape, jnp.dtype(dtype), weak_type=weak) for shape, dtype, weak in leaves])
     except Exception:  # absent, or a partial or foreign file: made (again) and written
         pass
     shapes = make()
