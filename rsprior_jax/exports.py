@@ -136,26 +136,38 @@ def model_bytes(model) -> bytes:
     return mjb.tobytes()
 
 
+def _kept(name: str, identity: tuple, suffix: str, make: Callable[[], Any], read: Callable[[str], Any],
+          dump: Callable[[Any, Any], None], folder: str | None) -> Any:
+    """``make()`` kept in a file of `folder` (default ``directory(programs=False)``) named by ``key`` (no arguments)
+    with `suffix`: ``read(path)`` when it is there, else made and written there first (``dump(value, file)``);
+    without a folder, made. A file that cannot be read is made again and replaced."""
+    folder = directory(programs=False) if folder is None else folder
+    if folder is None:
+        return make()
+    path = os.path.join(folder, key(name, identity, ())[:-len(".bin")] + suffix)
+    try:
+        return read(path)
+    except Exception:  # absent, or a partial or foreign file: made (again) and written
+        pass
+    value = make()
+    try:
+        _write_with(path, lambda f: dump(value, f))
+    except OSError:  # a cache folder that cannot be written
+        pass
+    return value
+
+
 def kept_arrays(name: str, identity: tuple, make: Callable[[], dict], folder: str | None = None) -> dict:
     """``make()``, a dict of NumPy arrays computed by this package (a constant of `identity`, as the probe set of an
     arena is), kept beside the programs under the same key (``key``, no arguments): read from `folder` (default
     ``directory(programs=False)``: NumPy's own files, so no serialisation library is needed) when it is there, else
     made and written there first; without a folder, made. A file that cannot be read is made again and replaced."""
-    folder = directory(programs=False) if folder is None else folder
-    if folder is None:
-        return make()
-    path = os.path.join(folder, key(name, identity, ())[:-len(".bin")] + ".npz")
-    try:
+
+    def read(path):
         with np.load(path) as kept:
             return {k: kept[k] for k in kept.files}
-    except Exception:  # absent, or a partial or foreign file: made (again) and written
-        pass
-    arrays = make()
-    try:
-        _write_with(path, lambda f: np.savez(f, **arrays))
-    except OSError:  # a cache folder that cannot be written
-        pass
-    return arrays
+
+    return _kept(name, identity, ".npz", make, read, lambda arrays, f: np.savez(f, **arrays), folder)
 
 
 def kept_shapes(name: str, identity: tuple, make: Callable[[], Any], folder: str | None = None) -> Any:
@@ -164,27 +176,24 @@ def kept_shapes(name: str, identity: tuple, make: Callable[[], Any], folder: str
     tree and each leaf's shape, dtype and weak type, pickled): read from `folder` (default
     ``directory(programs=False)``) when it is there, else made and written there first; without a folder, made. A file
     that cannot be read is made again and replaced. Shardings are not kept: `make` must give leaves without them."""
-    folder = directory(programs=False) if folder is None else folder
-    if folder is None:
-        return make()
-    path = os.path.join(folder, key(name, identity, ())[:-len(".bin")] + ".shapes")
-    try:
+
+    def read(path):
         with open(path, "rb") as f:
             tree, leaves = pickle.load(f)
         return jax.tree_util.tree_unflatten(
             tree, [jax.ShapeDtypeStruct(shape, jnp.dtype(dtype), weak_type=weak) for shape, dtype, weak in leaves])
-    except Exception:  # absent, or a partial or foreign file: made (again) and written
-        pass
-    shapes = make()
-    leaves, tree = jax.tree_util.tree_flatten(shapes)
-    if any(getattr(x, "sharding", None) is not None for x in leaves):
-        raise ValueError(f"kept shapes {name!r} must have no shardings.")
-    rows = [(tuple(x.shape), str(x.dtype), bool(x.weak_type)) for x in leaves]
-    try:
-        _write_with(path, lambda f: pickle.dump((tree, rows), f))
-    except OSError:  # a cache folder that cannot be written
-        pass
-    return shapes
+
+    def dump(shapes, f):
+        leaves, tree = jax.tree_util.tree_flatten(shapes)
+        pickle.dump((tree, [(tuple(x.shape), str(x.dtype), bool(x.weak_type)) for x in leaves]), f)
+
+    def made():
+        shapes = make()
+        if any(getattr(x, "sharding", None) is not None for x in jax.tree_util.tree_leaves(shapes)):
+            raise ValueError(f"kept shapes {name!r} must have no shardings.")
+        return shapes
+
+    return _kept(name, identity, ".shapes", made, read, dump, folder)
 
 
 def _export(fn: Callable, args: tuple):
