@@ -15,6 +15,7 @@ import numpy as np
 
 from rsprior_jax import exports
 from rsprior_jax.config import DEFAULT_HYPERS
+from rsprior_jax.drivers.ahead import trainer_identity
 from rsprior_jax.train import make_train
 
 # The live set of a chunk in copies of the state: the donated input and its output share
@@ -76,8 +77,6 @@ def one_run(config):
     """One run's training state (replay, nets, optimisers, env, log) as ``jax.ShapeDtypeStruct`` leaves with a run
     axis of 1, no compile: traced once (``state_shapes``) and then read from the compile cache's folder
     (``exports.kept_shapes``). A run's state does not depend on how many runs train beside it."""
-    from rsprior_jax.drivers.ahead import trainer_identity
-
     trainer = make_train(config.replace(num_seeds=1))
     return exports.kept_shapes("one_run", trainer_identity(trainer), lambda: state_shapes(trainer, 1))
 
