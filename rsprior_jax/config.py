@@ -22,6 +22,7 @@ from rsprior_jax.priors import DEFAULT_WEIGHTS, KINDS
 
 REPRESENTATIONS = ("priors", "true_pose", "end_to_end", "autoencoder")
 STATE_UPDATED = ("priors", "autoencoder")  # representations whose State-Net has its own, scheduled updates
+PAIR_FORWARDS = ("apart", "joint")
 STATE_UPDATE_MODES = (
     "map",
     "vmap",
@@ -88,6 +89,12 @@ class TrainConfig:
     results within float rounding; the last two are a batched matmul under vmap over runs. Acting and the cached-state
     refresh use nn.Conv. The default since 2026-12-22 ('lax' before); on an H100 'slices' trained a seed to the same
     bits twice, 'lax' not."""
+    pair_forward: str = "apart"
+    """How a State-Net gradient step of the priors computes the states of its minibatch's B observations and their B
+    next observations: 'apart', two passes of B through the State-Net; 'joint', one pass of 2B (the two halves
+    concatenated). The network is per sample (no batch statistics), so the states are the same values; the
+    gradient sums the two halves' contributions in one reduction instead of two, so the updates agree within float
+    reassociation. One pass launches each of the network's kernels once per step instead of twice."""
     state_update_mode: str = "coalesce"
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due
     ones); 'coalesce': a due run waits, untouched (no env step, no DDQN update), until the other runs soon due
@@ -160,6 +167,8 @@ class TrainConfig:
             bad("buffer_capacity", "it must be at least 2")
         if self.conv_impl not in CONV_IMPLS:
             bad("conv_impl", f"use one of {CONV_IMPLS}")
+        if self.pair_forward not in PAIR_FORWARDS:
+            bad("pair_forward", f"use one of {PAIR_FORWARDS}")
         if self.state_update_mode not in STATE_UPDATE_MODES:
             bad("state_update_mode", f"use one of {STATE_UPDATE_MODES}")
         for name in ("coalesce_wait_steps", "coalesce_group"):

@@ -87,10 +87,19 @@ def make_state_learning(
         first, second = batch
         valid = ~(first["terminated"] | first["truncated"])
         tgt = first["target"] if multi else None
-        s, branches = state_net.apply(p, first["obs"]["camera"], first["obs"]["lidar"], tgt, return_branches=True)
-        s_next, branches_next = state_net.apply(
-            p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt, return_branches=True
-        )
+        if config.pair_forward == "joint":  # one pass of 2B: [obs; next_obs]
+            both = lambda k: jnp.concatenate([first["obs"][k], first["next_obs"][k]])
+            s2, branches2 = state_net.apply(
+                p, both("camera"), both("lidar"), None if tgt is None else jnp.concatenate([tgt, tgt]),
+                return_branches=True,
+            )
+            (s, s_next), halves = jnp.split(s2, 2), {k: jnp.split(v, 2) for k, v in branches2.items()}
+            branches, branches_next = ({k: v[i] for k, v in halves.items()} for i in (0, 1))
+        else:
+            s, branches = state_net.apply(p, first["obs"]["camera"], first["obs"]["lidar"], tgt, return_branches=True)
+            s_next, branches_next = state_net.apply(
+                p, first["next_obs"]["camera"], first["next_obs"]["lidar"], tgt, return_branches=True
+            )
         tols = priors.pair_thresholds(
             first["reward"],
             second["reward"],
