@@ -113,6 +113,10 @@ class TrainConfig:
     """'coalesce' mode: 0, a release computes every run's update in one vmapped program (kept by the waiting runs);
     G > 0, only the waiting runs', gathered G at a time into a G-wide vmapped program (ceil(waiting / G) of them;
     min(G, runs) wide). Other modes ignore it."""
+    coalesce_wide_group: int = 0
+    """'coalesce' mode with G > 0: 0, every group is G wide; W > G, a release also has a W-wide program, and its first
+    groups are W wide where they are at least half full (``state_updates.grouped_steps``), the rest G wide. A wider
+    program costs less per run (BENCHMARKS.md, hypothesis 24); a second program in the chunk compiles longer."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
     fusion: str = "rmsnorm"
@@ -175,6 +179,10 @@ class TrainConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 bad(name, "it must be a non-negative integer")
+        if not isinstance(self.coalesce_wide_group, int) or isinstance(self.coalesce_wide_group, bool) or (
+            self.coalesce_wide_group and self.coalesce_wide_group <= self.coalesce_group
+        ) or self.coalesce_wide_group < 0:
+            bad("coalesce_wide_group", f"it must be 0 or larger than coalesce_group={self.coalesce_group}")
         if self.representation not in REPRESENTATIONS:
             bad("representation", f"use one of {REPRESENTATIONS}")
         if self.prior_kind not in KINDS:

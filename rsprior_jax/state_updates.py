@@ -91,7 +91,9 @@ def make_state_updates(
 
         if vmapped:
             if group:  # the due runs' gradient steps only, `group` runs per vmapped program
-                new_params, s_opt, terms, fractions, keys = grouped_steps(steps, runs, due, group, learning.gates)
+                new_params, s_opt, terms, fractions, keys = grouped_steps(
+                    steps, runs, due, group, learning.gates, wide=config.coalesce_wide_group
+                )
             else:  # the gradient steps: one wide program instead of R narrow ones, its loss's parts gated on where
                 # any run needs them (unbatched gates: see ``StateLearning.gates``)
                 new_params, s_opt, terms, fractions, keys = vmap_over_runs(steps, learning.gates)(
@@ -175,31 +177,48 @@ def run_if(pred, fn: Callable, x):
     return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.zeros_like(c[0]), fn(c[1])), (pred, x))[1]
 
 
-def grouped_steps(steps, runs, due, group: int, gates, fractions: tuple = priors.FRACTIONS):
+def grouped_steps(steps, runs, due, group: int, gates, fractions: tuple = priors.FRACTIONS, wide: int = 0):
     """The E gradient steps of the `due` runs [R] bool only -> ``steps``' results for every run [R] (a run not
     due keeps its State-Net params, optimiser, loss terms and key; its fractions are zero, and unused).
 
     The due runs, in run order, are gathered `group` at a time (their variables and replays) into one
     `group`-wide ``vmap`` of ``steps``, ceil(due / group) programs in a ``while`` loop, and their results
-    scattered back; the last group is padded with an index past the runs, whose results are dropped. Each group
-    copies its runs' whole replays (the gradient steps sample from them). `gates(hypers)`: the loss's optional parts
-    any of the group's runs needs (``StateLearning.gates``), passed to ``steps`` unbatched. `fractions`: the keys of
-    ``steps``' fractions (f32 scalars per run)."""
+    scattered back; the last group is padded with an index past the runs, whose results are dropped. With
+    `wide` W > `group`, the first of them are gathered W at a time instead, by a W-wide program in a loop of its
+    own, as many as are at least half full (n // W, and one more where n % W > W / 2, for n due runs), and the rest
+    `group` at a time: a wider program costs less per run (BENCHMARKS.md, hypothesis 24), so a large release
+    runs fewer, wider programs. Each group copies its runs' whole replays (the gradient steps sample from them).
+    `gates(hypers)`: the loss's optional parts any of the group's runs needs (``StateLearning.gates``), passed to
+    ``steps`` unbatched. `fractions`: the keys of ``steps``' fractions (f32 scalars per run)."""
     n_runs = due.shape[0]
     group = min(group, n_runs)  # a wider program would compute only pad slots
-    n_groups = -(-n_runs // group)
+    wide = min(wide, n_runs) if wide > group else 0
     order = jnp.argsort(~due, stable=True)  # the due runs first, in run order
-    idx_all = jnp.concatenate([jnp.where(due[order], order, n_runs), jnp.full(n_groups * group - n_runs, n_runs)])
+    # the due runs' indices, then pads (an index past the runs) for the widest group that may start at any of them
+    idx_all = jnp.concatenate([jnp.where(due[order], order, n_runs), jnp.full(max(wide, group), n_runs)])
     inputs = (runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
     # the mask fractions' accumulator, built from their known keys (an eval_shape of `steps` would trace the whole
     # E-step update once more just for these shapes)
     zeros = {k: jnp.zeros((n_runs,), jnp.float32) for k in fractions}
     init = (runs.s_params, runs.s_opt, runs.prior_terms, zeros, runs.key)
 
-    def one_group(g, acc):
-        idx = jax.lax.dynamic_slice(idx_all, (g * group,), (group,))
-        take = lambda a: a[jnp.minimum(idx, n_runs - 1)]  # a pad slot computes the last run's copy, then is dropped
-        out = vmap_over_runs(steps, gates)(*jax.tree_util.tree_map(take, inputs))
-        return jax.tree_util.tree_map(lambda a, v: a.at[idx].set(v, mode="drop"), acc, out)
+    def groups_of(width, start):
+        def one_group(g, acc):
+            idx = jax.lax.dynamic_slice(idx_all, (start + g * width,), (width,))
+            take = lambda a: a[jnp.minimum(idx, n_runs - 1)]  # a pad slot computes the last run's copy, then is dropped
+            out = vmap_over_runs(steps, gates)(*jax.tree_util.tree_map(take, inputs))
+            return jax.tree_util.tree_map(lambda a, v: a.at[idx].set(v, mode="drop"), acc, out)
 
-    return jax.lax.fori_loop(0, -(-jnp.sum(due) // group), one_group, init)
+        return one_group
+
+    n_wide, n_narrow = group_counts(jnp.sum(due), group, wide)
+    acc = jax.lax.fori_loop(0, n_wide, groups_of(wide, 0), init) if wide else init
+    return jax.lax.fori_loop(0, n_narrow, groups_of(group, n_wide * wide), acc)
+
+
+def group_counts(n_due, group: int, wide: int = 0):
+    """How ``grouped_steps`` computes `n_due` runs -> (W-wide groups, `group`-wide groups): the wide groups that are
+    at least half full (n // W, and one more where n % W > W / 2), then the rest `group` at a time (`wide` 0: none
+    wide)."""
+    n_wide = n_due // wide + (n_due % wide > wide // 2) if wide else 0
+    return n_wide, -(-jnp.maximum(n_due - n_wide * wide, 0) // group)

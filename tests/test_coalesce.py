@@ -139,6 +139,20 @@ def test_grouped_release_equals_the_wide_one_through_the_first_update(coalesced)
     _through_first_update(_at_first_update(grouped), _at_first_update(steps[:n]))
 
 
+def test_wide_and_narrow_groups_equal_the_wide_release_through_the_first_update(coalesced):
+    """coalesce_group=1 with coalesce_wide_group=2 (3 runs: the first release, all 3 due, runs one 2-wide group and
+    then one 1-wide) updates the same runs on the same lockstep steps as the 3-wide release, within float
+    reassociation."""
+    _, steps = coalesced
+    first = lambda r: int(np.asarray(r.state_updates).min()) >= 1
+    _, mixed = _steps("coalesce", until=first, coalesce_group=1, coalesce_wide_group=2)
+    n = len(mixed)
+    for (b, a), (bm, am) in zip(steps[:n], mixed):
+        np.testing.assert_array_equal(np.asarray(am.state_updates), np.asarray(a.state_updates))
+        np.testing.assert_array_equal(np.asarray(am.update_wait), np.asarray(a.update_wait))
+    _through_first_update(_at_first_update(mixed), _at_first_update(steps[:n]))
+
+
 def test_equal_to_map_through_the_first_update(coalesced):
     """Bit for bit up to the first State-Net update; the update itself within float reassociation."""
     _, steps = coalesced
@@ -193,11 +207,12 @@ def test_finished_and_far_runs_do_not_block(coalesced):
     assert np.asarray(runs.update_wait).tolist() == [-1, 0, -1]
 
 
-@pytest.mark.parametrize("group", [1, 2, 3, 5])
+@pytest.mark.parametrize("group,wide", [(1, 0), (2, 0), (3, 0), (5, 0), (1, 2), (1, 3), (2, 4), (2, 5)])
 @pytest.mark.parametrize("due", [[1, 0, 1, 1, 0], [0, 0, 0, 0, 0], [1, 1, 1, 1, 1], [0, 0, 0, 0, 1]])
-def test_grouped_steps_compute_the_due_runs_only(group, due):
+def test_grouped_steps_compute_the_due_runs_only(group, wide, due):
     """grouped_steps on a stand-in update (per-run arithmetic): a due run gets the vmapped result, exactly; a run
-    not due keeps its params, optimiser, terms and key, its fractions zero; the pad slots write nothing."""
+    not due keeps its params, optimiser, terms and key, its fractions zero; the pad slots write nothing. With a
+    wide program (`wide` > 0) beside the narrow one, the same."""
     from types import SimpleNamespace
 
     from rsprior_jax.state_updates import grouped_steps
@@ -217,7 +232,7 @@ def test_grouped_steps_compute_the_due_runs_only(group, due):
         hypers={"lr": jnp.linspace(0.5, 1.5, R)},
         prior_terms={"total": -jnp.ones(R)},
     )
-    got = jax.jit(lambda d: grouped_steps(steps, runs, d, group, lambda hypers: None, fractions=("frac",)))(due)
+    got = jax.jit(lambda d: grouped_steps(steps, runs, d, group, lambda hypers: None, ("frac",), wide))(due)
     wide = jax.vmap(steps)(runs.s_params, runs.s_opt, runs.replay, runs.key, runs.hypers)
     kept = (runs.s_params, runs.s_opt, runs.prior_terms, {"frac": jnp.zeros(R)}, runs.key)
     mask = np.asarray(due)
@@ -225,6 +240,25 @@ def test_grouped_steps_compute_the_due_runs_only(group, due):
     for g, w, k in zip(leaves(got), leaves(wide), leaves(kept)):
         np.testing.assert_array_equal(np.asarray(g)[mask], np.asarray(w)[mask])
         np.testing.assert_array_equal(np.asarray(g)[~mask], np.asarray(k)[~mask])
+
+
+@pytest.mark.parametrize("group,wide", [(4, 0), (4, 16), (4, 8), (2, 5), (1, 4)])
+def test_group_counts_cover_the_due_runs(group, wide):
+    """Every due run has a slot; a wide group is at least half full; no narrow group is all pad."""
+    from rsprior_jax.state_updates import group_counts
+
+    for n in range(0, 50):
+        n_wide, n_narrow = (int(c) for c in group_counts(jnp.int32(n), group, wide))
+        assert n_wide * wide + n_narrow * group >= n
+        left = n - n_wide * wide
+        if n_wide:
+            assert left > -wide / 2  # the last wide group holds more than half its slots
+        assert n_narrow == max(-(-left // group), 0)
+        if wide:
+            assert left <= wide // 2  # what is left would not half fill a wide group
+    if (group, wide) == (4, 16):  # the default's group, W = 16
+        assert [tuple(int(c) for c in group_counts(jnp.int32(n), 4, 16)) for n in (8, 9, 16, 24, 25, 48)] == [
+            (0, 2), (1, 0), (1, 0), (1, 2), (2, 0), (3, 0)]
 
 
 def test_run_if_is_fn_or_identity():

@@ -48,6 +48,9 @@ def test_dicts_and_text_give_the_same_config():
     (dict(set=["state_dim=0"]), "config state_dim=0 is invalid"),
     (dict(set=["coalesce_group=-1"]), "config coalesce_group=-1 is invalid; it must be a non-negative integer."),
     (dict(set=["coalesce_wait_steps=-2"]), "config coalesce_wait_steps=-2 is invalid"),
+    (dict(set=["coalesce_group=4", "coalesce_wide_group=4"]),
+     "config coalesce_wide_group=4 is invalid; it must be 0 or larger than coalesce_group=4."),
+    (dict(set=["pair_forward=both"]), "config pair_forward='both' is invalid; use one of ('apart', 'joint')."),
 ])
 def test_bad_values_are_one_sentence(kw, message):
     with pytest.raises(ValueError) as e:
