@@ -89,12 +89,14 @@ class TrainConfig:
     results within float rounding; the last two are a batched matmul under vmap over runs. Acting and the cached-state
     refresh use nn.Conv. The default since 2026-12-22 ('lax' before); on an H100 'slices' trained a seed to the same
     bits twice, 'lax' not."""
-    pair_forward: str = "apart"
+    pair_forward: str = "joint"
     """How a State-Net gradient step of the priors computes the states of its minibatch's B observations and their B
     next observations: 'apart', two passes of B through the State-Net; 'joint', one pass of 2B (the two halves
     concatenated). The network is per sample (no batch statistics), so the states are the same values; the
     gradient sums the two halves' contributions in one reduction instead of two, so the updates agree within float
-    reassociation. One pass launches each of the network's kernels once per step instead of twice."""
+    reassociation. One pass launches each of the network's kernels once per step instead of twice. 'joint' is the
+    default since 2026-12-24 ('apart' before): on one H200 a 4-wide update took 0.885x the time, and a 48-run sweep's
+    chunk 0.891x and 0.913x (BENCHMARKS.md, hypothesis 24)."""
     state_update_mode: str = "coalesce"
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due
     ones); 'coalesce': a due run waits, untouched (no env step, no DDQN update), until the other runs soon due
@@ -261,7 +263,13 @@ def hypers(**overrides) -> dict[str, Any]:
 
 # Config fields whose default changed: the value a stored config (run folder, sweep manifest, policy file) that
 # predates the field ran with. A field missing from such a file takes this value, not today's default.
-PREDATED_FIELDS = {"fusion": "concat", "conv_impl": "lax", "state_update_mode": "map", "coalesce_group": 0}
+PREDATED_FIELDS = {
+    "fusion": "concat",
+    "conv_impl": "lax",
+    "state_update_mode": "map",
+    "coalesce_group": 0,
+    "pair_forward": "apart",
+}
 
 
 PRESETS = {
@@ -284,6 +292,7 @@ PRESETS = {
         eval_episodes=4,
         conv_impl="patches",  # faster State-Net updates on the CPU (BENCHMARKS.md)
         state_update_mode="map",  # the default's until 2026-12-22, which the CPU tests' reference runs were made with
+        pair_forward="apart",  # the default's until 2026-12-24, as the CPU tests' reference runs were made
         env_overrides=(("n_beams", 40), ("max_steps", 60)),
         probe_size=256,
     ),  # a smaller probe set: quicker to explore and to score on this CPU
