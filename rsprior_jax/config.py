@@ -118,7 +118,8 @@ class TrainConfig:
     coalesce_wide_group: int = 0
     """'coalesce' mode with G > 0: 0, every group is G wide; W > G, a release also has a W-wide program, and its first
     groups are W wide where they are at least half full (``state_updates.grouped_steps``), the rest G wide. A wider
-    program costs less per run (BENCHMARKS.md, hypothesis 24); a second program in the chunk compiles longer."""
+    program costs less per run (BENCHMARKS.md, hypothesis 24), but on one H200 W=16 saved no time in a 48-run sweep
+    (hypothesis 25), and a second program in the chunk compiles longer."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
     fusion: str = "rmsnorm"
