@@ -7,9 +7,11 @@ with random transitions (a gradient step's cost does not depend on the values: t
 no sort). Every (form, width) program is compiled first; then each timed round runs every program once, in an
 order that alternates from round to round, so drift on a shared card spreads over all of them. The results of
 the two forms are compared after one update of the widest group (max |difference| of the learned parameters:
-float reassociation, not bits). The cached-state refresh of one run is timed too.
+float reassociation, not bits). The cached-state refresh of one run is timed too, and the State-Net's forward
+pass of acting (every run's N observations, vmapped over the widest group's runs), each with the convolutions
+of every ``--forward-impls`` form (``TrainConfig.forward_conv_impl``).
 
-    python experiments/pair_forward_widths.py --widths 1,2,4,8,16 --json out.json
+    python experiments/pair_forward_widths.py --widths 1,2,4,8,16 --forward-impls lax,slices --json out.json
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers.measure import device_info, note
+from rsprior_jax.networks import StateNet
 from rsprior_jax.state_learning import vmap_over_runs
 from rsprior_jax.train import init_args, make_train
 
@@ -53,6 +56,7 @@ def main():
     ap.add_argument("--widths", default="1,2,4,8,16")
     ap.add_argument("--forms", default="apart,joint")
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--forward-impls", default="lax", help="forward_conv_impl forms of the refresh and acting timings")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE")
     ap.add_argument("--json", required=True)
     a = ap.parse_args()
@@ -80,12 +84,22 @@ def main():
             programs[(f, g)] = (compiled, sub)
             out["programs"][f"{f}_{g}"] = {"form": f, "width": g, "compile_s": compile_s, "times_s": []}
             note(f"{f} width {g}: compiled in {compile_s:.1f} s")
-    t = trainers[forms[0]]
     one = jax.tree_util.tree_map(lambda x: x[0], (runs.s_params, replay))
-    refresh = jax.jit(t.refresh_features).lower(*one).compile()
-    for _ in range(2):
-        jax.block_until_ready(refresh(*one))
-    out["refresh_one_run"] = {"times_s": []}
+    impls = a.forward_impls.split(",")
+    refresh, acting = {}, {}
+    obs = jax.tree_util.tree_map(lambda x: x[:, :, 0], replay.data["obs"])  # [R, N, ...]: one observation per env
+    for impl in impls:
+        t = make_train(base.replace(forward_conv_impl=impl).validate())
+        refresh[impl] = jax.jit(t.refresh_features).lower(*one).compile()
+        net = StateNet(base.state_dim, base.modality, base.hidden, fusion=base.fusion,
+                       lidar_hidden=base.lidar_hidden, conv_impl=impl)
+        act_args = (runs.s_params, obs["camera"], obs["lidar"])
+        acting[impl] = (jax.jit(jax.vmap(net.apply)).lower(*act_args).compile(), act_args)
+        for _ in range(2):
+            jax.block_until_ready(refresh[impl](*one))
+            jax.block_until_ready(acting[impl][0](*acting[impl][1]))
+        out[f"refresh_one_run_{impl}"] = {"times_s": []}
+        out[f"acting_forward_{impl}"] = {"times_s": [], "runs": max(widths), "envs": base.num_envs}
     order = list(programs)
     for r in range(a.repeats):
         for key in order if r % 2 == 0 else order[::-1]:
@@ -93,10 +107,16 @@ def main():
             t0 = time.perf_counter()
             jax.block_until_ready(compiled(*sub))
             out["programs"][f"{key[0]}_{key[1]}"]["times_s"].append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        jax.block_until_ready(refresh(*one))
-        out["refresh_one_run"]["times_s"].append(time.perf_counter() - t0)
-    for p in [*out["programs"].values(), out["refresh_one_run"]]:
+        for impl in impls if r % 2 == 0 else impls[::-1]:
+            t0 = time.perf_counter()
+            jax.block_until_ready(refresh[impl](*one))
+            out[f"refresh_one_run_{impl}"]["times_s"].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            jax.block_until_ready(acting[impl][0](*acting[impl][1]))
+            out[f"acting_forward_{impl}"]["times_s"].append(time.perf_counter() - t0)
+    parts = ("refresh_one_run", "acting_forward")
+    timed = [*out["programs"].values()] + [out[f"{k}_{i}"] for i in impls for k in parts]
+    for p in timed:
         p["median_s"] = statistics.median(p["times_s"])
     E = base.state_update_steps
     for p in out["programs"].values():
@@ -117,7 +137,9 @@ def main():
     for k, p in out["programs"].items():
         print(f"{k:>10}: {p['median_s']:.4f} s, {p['ms_per_step']:.3f} ms/step, {p['ms_per_run_step']:.3f} ms/run-step"
               + (f", {p['over_apart']:.3f}x apart" if "over_apart" in p else "") + f", compile {p['compile_s']:.1f} s")
-    print(f"refresh of one run: {out['refresh_one_run']['median_s']:.4f} s")
+    for impl in impls:
+        print(f"{impl}: refresh of one run {out[f'refresh_one_run_{impl}']['median_s']:.4f} s, acting's forward of "
+              f"{max(widths)} runs {1e3 * out[f'acting_forward_{impl}']['median_s']:.3f} ms")
     if "max_abs_param_diff" in out:
         print(f"params after one update, width {max(widths)}: max |diff| {out['max_abs_param_diff']:.3e}, "
               f"bit identical {out['bit_identical']}")

@@ -97,6 +97,12 @@ class TrainConfig:
     reassociation. One pass launches each of the network's kernels once per step instead of twice. 'joint' is the
     default since 2026-12-24 ('apart' before): on one H200 a 4-wide update took 0.885x the time, and a 48-run sweep's
     chunk 0.891x and 0.913x (BENCHMARKS.md, hypothesis 24)."""
+    forward_conv_impl: str = "lax"
+    """Convolutions of the State-Net's other passes (acting, the cached-state refresh, the evaluation, the
+    diagnostics): one of ``conv_impl``'s forms. The same parameters, and states within float rounding of 'lax'
+    (``networks.PatchConv``). 'slices' makes them a matmul of gathered patches, where 'lax' is cuDNN's convolution
+    (on the GPU a float kernel without tensor cores for the camera's 3-channel first layer, the largest kernel of
+    a chunk without an update; BENCHMARKS.md). A trained policy file computes with 'lax' whatever this was."""
     state_update_mode: str = "coalesce"
     """'map': a due State-Net update runs per due run, in turn; 'vmap': computed for all runs at once (kept by the due
     ones); 'coalesce': a due run waits, untouched (no env step, no DDQN update), until the other runs soon due
@@ -118,8 +124,8 @@ class TrainConfig:
     coalesce_wide_group: int = 0
     """'coalesce' mode with G > 0: 0, every group is G wide; W > G, a release also has a W-wide program, and its first
     groups are W wide where they are at least half full (``state_updates.grouped_steps``), the rest G wide. A wider
-    program costs less per run (BENCHMARKS.md, hypothesis 24), but on one H200 W=16 saved no time in a 48-run sweep
-    (hypothesis 25), and a second program in the chunk compiles longer."""
+    program costs less per run (BENCHMARKS.md, hypothesis 24), but on one H200 W=16 showed no gain in a 48-run sweep
+    of 300 episodes (hypothesis 25), and a second program in the chunk compiles longer."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
     fusion: str = "rmsnorm"
@@ -174,6 +180,8 @@ class TrainConfig:
             bad("buffer_capacity", "it must be at least 2")
         if self.conv_impl not in CONV_IMPLS:
             bad("conv_impl", f"use one of {CONV_IMPLS}")
+        if self.forward_conv_impl not in CONV_IMPLS:
+            bad("forward_conv_impl", f"use one of {CONV_IMPLS}")
         if self.pair_forward not in PAIR_FORWARDS:
             bad("pair_forward", f"use one of {PAIR_FORWARDS}")
         if self.state_update_mode not in STATE_UPDATE_MODES:

@@ -151,6 +151,7 @@ def make_train(config: TrainConfig) -> Trainer:
         fusion=config.fusion,
         lidar_hidden=config.lidar_hidden,
         small_out_init=config.small_out_init,
+        conv_impl=config.forward_conv_impl,
     )
     # The State-Net update's gradient steps may compute the same convolutions another way (conv_impl).
     state_net_update = state_net.clone(conv_impl=config.conv_impl)
