@@ -6,7 +6,7 @@
 # LIMIT_SWEEP: each process's time limit (default 400 s); RSPRIOR_JAX_CACHE: the shared compile cache (default a fresh,
 # empty folder, so the first process compiles cold); TAG: the archive's name (default sweeps); ARGS_<LABEL>: more
 # sweep arguments of the processes of that label alone (e.g. ARGS_w150="--set coalesce_wait_steps=150"). Each
-# process's log and results.csv are archived as $OUT/$TAG.tgz.
+# process's log, results.csv and timeline/ (as LABEL_timeline) are archived as $OUT/$TAG.tgz.
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 repo=$(dirname "$here")
@@ -29,4 +29,5 @@ for pair in ${RUNS:-before=. after=.}; do
   )
   tail -n 2 "$OUT/$label.log"
   cp "/tmp/sweep_$label/results.csv" "$OUT/$label.csv" 2>/dev/null
+  cp -r "/tmp/sweep_$label/timeline" "$OUT/${label}_timeline" 2>/dev/null
 done

@@ -10,8 +10,9 @@ results.csv beside the log (LOG with .csv for .log): the chunk's wall time (``ch
 what was left of its compile), for a sweep of one chunk the time after it (``after_chunk_s``: the folder line less the
 chunk's start and its time), a digest of every run's results less the timing columns, so sweeps that trained the
 same runs show the same digest, and (where the table has ``budget_env_steps``) the runs' env steps in their budgets
-over the chunks' wall time (what was left of the compile included), the training rate at the sweep's size. A field
-the log does not show is left out.
+over the chunks' wall time (what was left of the compile included), the training rate at the sweep's size. With the
+sweep's ``timeline/`` beside the log (LOG with _timeline for .log): its compiled chunks with and without State-Net
+updates (``chunks``). A field the log does not show is left out.
 """
 
 import csv
@@ -54,6 +55,23 @@ def results(path) -> dict:
     return out
 
 
+def chunks(folder) -> dict:
+    """The compiled chunks of a sweep's ``timeline/`` folder (copied beside the log as LOG with _timeline for .log):
+    how many, how many held a State-Net update, the seconds of each kind, the median of those without one, and the
+    run-updates of each chunk that held any."""
+    times = []
+    for name in sorted(os.listdir(folder)):
+        with open(os.path.join(folder, name)) as f:
+            times += json.load(f)["chunks"]
+    with_update = [(t, n) for t, n in times if n]
+    without = sorted(t for t, n in times if not n)
+    return {"chunks": len(times), "chunks_with_update": len(with_update),
+            "seconds_with_update": round(sum(t for t, _ in with_update), 3),
+            "seconds_without_update": round(sum(without), 3),
+            "chunk_without_update_median_s": without[len(without) // 2] if without else None,
+            "run_updates": sum(n for _, n in with_update), "updates_per_chunk_with_update": [n for _, n in with_update]}
+
+
 def main(paths) -> dict:
     out = {}
     for path in paths:
@@ -62,6 +80,9 @@ def main(paths) -> dict:
         table = path[:-4] + ".csv" if path.endswith(".log") else None
         if table and os.path.isfile(table):
             d.update(results(table))
+        folder = path[:-4] + "_timeline" if path.endswith(".log") else None
+        if folder and os.path.isdir(folder):
+            d["timeline"] = chunks(folder)
         if "folder_written_s" in d and "chunk_started_s" in d and len(d.get("chunk_wall_s", [])) == 1:  # one chunk
             d["after_chunk_s"] = round(d["folder_written_s"] - d["chunk_started_s"] - d["chunk_wall_s"][0], 3)
         out[path] = d

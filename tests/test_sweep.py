@@ -280,6 +280,12 @@ def test_point_sweep_names_points_and_keeps_diagnostics(tmp_path, monkeypatch, c
         assert len(res["success_curve"]) == len(res["crash_curve"]) == 1  # 16 episodes, windows of 50
         assert res["crash_curve"][0] == pytest.approx(res["crash_ratio"])
         assert "probe_scores" not in res  # the priors have State-Net updates: their probe R^2 is a diagnostic
+    # the chunks' timeline: every State-Net update of the runs in one of its chunks, each chunk timed
+    timeline = json.loads((out / "timeline" / "runs_00000.json").read_text())
+    assert timeline["members"] == [0, 3] and timeline["start_chunk"] == 0 and not timeline["stopped"]
+    assert sum(n for _, n in timeline["chunks"]) == sum(int(row["state_updates"]) for row in rows.values()) > 0
+    assert all(t > 0 for t, _ in timeline["chunks"])
+    assert sum(t for t, _ in timeline["chunks"]) <= float(rows[("0", "0")]["chunk_wall_s"])
     summary = (out / "summary.md").read_text()
     assert "| base |" in summary and "| weak_causality |" in summary and "heading probe R^2" in summary
     with open(out / "points.csv") as f:

@@ -34,3 +34,30 @@ def test_a_log_stopped_before_its_end_has_no_tail():
     d = T.timeline(LOG.splitlines()[:4])
     assert d["first_update_s"] == 14.5
     assert "last_episode_s" not in d and "tail_s" not in d and "wall_s" not in d
+
+
+def test_a_sweeps_chunk_timeline(tmp_path):
+    """experiments/sweep_timeline.py: a sweep's timeline/ beside its log, split into chunks with and without
+    State-Net updates."""
+    import json
+    import sys
+
+    sys.path.insert(0, os.path.join(ROOT, "experiments"))
+    try:
+        spec = importlib.util.spec_from_file_location("sweep_timeline", os.path.join(ROOT, "experiments",
+                                                                                     "sweep_timeline.py"))
+        S = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(S)
+    finally:
+        sys.path.pop(0)
+    folder = tmp_path / "a_timeline"
+    folder.mkdir()
+    (folder / "runs_00000.json").write_text(json.dumps({"chunks": [[2.5, 48], [0.1, 0], [0.3, 0], [0.9, 5]]}))
+    (folder / "runs_00048.json").write_text(json.dumps({"chunks": [[0.2, 0]]}))
+    (tmp_path / "a.log").write_text("    1.000 chunk 1/2: training runs 0..47\n")
+    d = S.main([str(tmp_path / "a.log")])[str(tmp_path / "a.log")]
+    assert d["chunk_started_s"] == 1.0
+    t = d["timeline"]
+    assert t["chunks"] == 5 and t["chunks_with_update"] == 2 and t["run_updates"] == 53
+    assert t["seconds_with_update"] == 3.4 and t["seconds_without_update"] == 0.6
+    assert t["chunk_without_update_median_s"] == 0.2 and t["updates_per_chunk_with_update"] == [48, 5]

@@ -38,6 +38,9 @@ Sweep folder::
                       probe_scores (the final probe R^2, representations without State-Net updates)
     inflight/         orbax checkpoint of the chunk in flight, written on SIGINT/SIGTERM
     inflight.json     which runs (and chunk size) that checkpoint holds
+    timeline/runs_NNNNN.json   per chunk of runs (its first run's number): each compiled training chunk's
+                      seconds and the State-Net updates it held, of the last time the chunk trained (from
+                      ``start_chunk``, its resumed chunk step; ``stopped`` if a stop ended it)
     results.csv       one row per (point, seed), diagnostics columns included  (written by sweep_report)
     points.csv        one row per point: aggregates over seeds with 95% bootstrap intervals
     summary.md        points ranked by mean success (mean, IQM, CI, std, worst seed, crash, heading probe R^2)
@@ -296,11 +299,27 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                         manager.delete(step)
                 else:
                     log(f"continuing the interrupted chunk of runs {members[0]}..{members[-1]} at chunk step {steps}")
+        # The timeline of the compiled chunks: each one's seconds and the State-Net updates it held (a fresh chunk's
+        # runs start with none, so nothing waits for init here; a restored one is on the host already).
+        updates_before = [np.zeros(chunk_size, np.int64) if runs is None else _to_host(runs.state_updates)]
+        timeline = []
+
+        def after_chunk(_i, new, _metrics, seconds):
+            imports_begin()
+            updates = _to_host(new.state_updates)
+            timeline.append([round(seconds, 6), int((updates - updates_before[0]).sum())])
+            updates_before[0] = updates
+
         if runs is None:
             runs = init_ahead.get()(*args)
-        result = run_chunks(lambda r: ahead.get()(r), runs, imports_begin, should_stop=stopping, signals=False,
+        result = run_chunks(lambda r: ahead.get()(r), runs, after_chunk, should_stop=stopping, signals=False,
                             start=steps, limit=limit, done=budget_reached(sweep.config.episodes, _to_host))
         runs = result.runs
+        if lead:
+            os.makedirs(os.path.join(out, "timeline"), exist_ok=True)
+            atomic_write(os.path.join(out, "timeline", f"runs_{members[0]:05d}.json"), json.dumps(
+                {"members": [members[0], members[-1]], "start_chunk": steps, "stopped": result.stopped is not None,
+                 "chunks": timeline}))
         jax.block_until_ready(runs.episodes)
         wall = elapsed + time.perf_counter() - t0
         if result.stopped is not None:
