@@ -93,3 +93,22 @@ def test_an_update_agrees_within_reassociation(setup):
 def test_unknown_form_is_refused():
     with pytest.raises(ValueError, match="pair_forward"):
         C.preset("tiny", pair_forward="both")
+
+
+def test_joint_pass_feeds_each_half_its_target():
+    """Multi-target arenas: the State-Net also sees the target; the joint pass gives both halves the transition's."""
+    cfg = C.preset("tiny", conv_impl="slices")
+    H, W, beams = 12, 16, 40
+    net = StateNet(cfg.state_dim, cfg.modality, cfg.hidden, fusion=cfg.fusion, conv_impl=cfg.conv_impl)
+    obs = {"camera": jnp.zeros((H, W, 3), jnp.uint8), "lidar": jnp.zeros(beams)}
+    example = dict(obs=obs, next_obs=obs, action=jnp.zeros((), jnp.int32), reward=jnp.zeros(()),
+                   terminated=jnp.zeros((), bool), truncated=jnp.zeros((), bool), target=jnp.zeros(2))
+    replay = _random_replay(example, cfg.num_envs, 64, seed=1)
+    params = net.init(jax.random.PRNGKey(0), obs["camera"][None], obs["lidar"][None], jnp.zeros((1, 2)))
+    values = {}
+    for pf in C.PAIR_FORWARDS:
+        decoder = Decoder((H, W), beams)
+        learning = make_state_learning(cfg.replace(pair_forward=pf), net, decoder, optax.adam(1e-3), True)
+        batch = learning.sample_batch(replay, jax.random.PRNGKey(4))
+        values[pf] = jax.jit(learning.loss)(params, batch, C.hypers())[0]
+    np.testing.assert_allclose(values["joint"], values["apart"], rtol=1e-6)
