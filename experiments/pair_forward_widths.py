@@ -9,7 +9,8 @@ order that alternates from round to round, so drift on a shared card spreads ove
 the two forms are compared after one update of the widest group (max |difference| of the learned parameters:
 float reassociation, not bits). The cached-state refresh of one run is timed too, and the State-Net's forward
 pass of acting (every run's N observations, vmapped over the widest group's runs), each with the convolutions
-of every ``--forward-impls`` form (``TrainConfig.forward_conv_impl``).
+of every ``--forward-impls`` form (``TrainConfig.forward_conv_impl``), the refresh also with its next states from
+the continuing slots (``refresh_successors``; the random replay ends about 4% of its transitions).
 
     python experiments/pair_forward_widths.py --widths 1,2,4,8,16 --forward-impls lax,slices --json out.json
 """
@@ -91,14 +92,18 @@ def main():
     for impl in impls:
         t = make_train(base.replace(forward_conv_impl=impl).validate())
         refresh[impl] = jax.jit(t.refresh_features).lower(*one).compile()
+        succ = make_train(base.replace(forward_conv_impl=impl, refresh_successors=True).validate())
+        refresh[f"{impl}_successors"] = jax.jit(succ.refresh_features).lower(*one).compile()
         net = StateNet(base.state_dim, base.modality, base.hidden, fusion=base.fusion,
                        lidar_hidden=base.lidar_hidden, conv_impl=impl)
         act_args = (runs.s_params, obs["camera"], obs["lidar"])
         acting[impl] = (jax.jit(jax.vmap(net.apply)).lower(*act_args).compile(), act_args)
         for _ in range(2):
             jax.block_until_ready(refresh[impl](*one))
+            jax.block_until_ready(refresh[f"{impl}_successors"](*one))
             jax.block_until_ready(acting[impl][0](*acting[impl][1]))
         out[f"refresh_one_run_{impl}"] = {"times_s": []}
+        out[f"refresh_one_run_{impl}_successors"] = {"times_s": []}
         out[f"acting_forward_{impl}"] = {"times_s": [], "runs": max(widths), "envs": base.num_envs}
     order = list(programs)
     for r in range(a.repeats):
@@ -108,14 +113,16 @@ def main():
             jax.block_until_ready(compiled(*sub))
             out["programs"][f"{key[0]}_{key[1]}"]["times_s"].append(time.perf_counter() - t0)
         for impl in impls if r % 2 == 0 else impls[::-1]:
-            t0 = time.perf_counter()
-            jax.block_until_ready(refresh[impl](*one))
-            out[f"refresh_one_run_{impl}"]["times_s"].append(time.perf_counter() - t0)
+            for form in (impl, f"{impl}_successors"):
+                t0 = time.perf_counter()
+                jax.block_until_ready(refresh[form](*one))
+                out[f"refresh_one_run_{form}"]["times_s"].append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             jax.block_until_ready(acting[impl][0](*acting[impl][1]))
             out[f"acting_forward_{impl}"]["times_s"].append(time.perf_counter() - t0)
-    parts = ("refresh_one_run", "acting_forward")
-    timed = [*out["programs"].values()] + [out[f"{k}_{i}"] for i in impls for k in parts]
+    parts = ("refresh_one_run", "refresh_one_run", "acting_forward")
+    timed = [*out["programs"].values()] + [out[f"{k}_{i}{'_successors' if j == 1 else ''}"]
+                                           for i in impls for j, k in enumerate(parts)]
     for p in timed:
         p["median_s"] = statistics.median(p["times_s"])
     E = base.state_update_steps
@@ -138,7 +145,8 @@ def main():
         print(f"{k:>10}: {p['median_s']:.4f} s, {p['ms_per_step']:.3f} ms/step, {p['ms_per_run_step']:.3f} ms/run-step"
               + (f", {p['over_apart']:.3f}x apart" if "over_apart" in p else "") + f", compile {p['compile_s']:.1f} s")
     for impl in impls:
-        print(f"{impl}: refresh of one run {out[f'refresh_one_run_{impl}']['median_s']:.4f} s, acting's forward of "
+        print(f"{impl}: refresh of one run {out[f'refresh_one_run_{impl}']['median_s']:.4f} s "
+              f"({out[f'refresh_one_run_{impl}_successors']['median_s']:.4f} s from successors), acting's forward of "
               f"{max(widths)} runs {1e3 * out[f'acting_forward_{impl}']['median_s']:.3f} ms")
     if "max_abs_param_diff" in out:
         print(f"params after one update, width {max(widths)}: max |diff| {out['max_abs_param_diff']:.3e}, "

@@ -175,3 +175,15 @@ def num_transitions(state: ReplayState) -> jax.Array:
     """``[] int32`` number of stored transitions across all envs."""
     num_envs, _ = _dims(state)
     return state.count * num_envs
+
+
+def continued(state: ReplayState, ended: jax.Array) -> jax.Array:
+    """``[num_envs, capacity] bool``: slot t's transition is continued by slot t+1 (mod capacity), whose
+    observation is then slot t's next observation: the transition did not end its episode (`ended`, e.g.
+    terminated | truncated, ``[num_envs, capacity]``) and slot t+1 was written after slot t (every slot but the
+    newest, ``head - 1``). Before the ring is full, the unwritten slots (all zeros, never sampled) continue each
+    other, and the last slot, whose successor is the oldest written one, does not."""
+    _, capacity = _dims(state)
+    t = jnp.arange(capacity)
+    newest = (state.head - 1) % capacity
+    return ~ended & ((t != newest) & ((t != capacity - 1) | (state.count == capacity)))[None, :]

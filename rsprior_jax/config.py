@@ -82,6 +82,12 @@ class TrainConfig:
     """Observations per pass when the cached states are refreshed (the replay in ceil(N*capacity/this) sequential
     passes; more is faster and needs more memory).
     """
+    refresh_successors: bool = False
+    """The cached-state refresh takes a transition's next state from the state of the slot after it where that slot
+    continues it (``buffer.continued``: its observation is the transition's next observation), and computes next
+    observations' states only for the others (episode ends and each env's newest slot; all of them if they are more
+    than an eighth of the replay). About half the refresh's State-Net passes; the same states where the State-Net's
+    result does not depend on an image's place in its batch."""
     conv_impl: str = "slices"
     """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv), 'patches' (patches @ kernel, the patches
     taken by a patch convolution) or 'slices' (the same patches taken by strided slices, exact copies with a cheap
@@ -204,6 +210,8 @@ class TrainConfig:
             bad("fusion", f"use one of {FUSIONS}")
         if not isinstance(self.lidar_hidden, int) or isinstance(self.lidar_hidden, bool) or self.lidar_hidden < 0:
             bad("lidar_hidden", "it must be a non-negative integer (0: the same as hidden)")
+        if not isinstance(self.refresh_successors, bool):
+            bad("refresh_successors", "it must be true or false")
         if not isinstance(self.small_out_init, bool):
             bad("small_out_init", "it must be true or false")
         if self.probe_size < 4:

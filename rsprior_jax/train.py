@@ -198,11 +198,27 @@ def make_train(config: TrainConfig) -> Trainer:
             return features(s_params, jax.tree_util.tree_map(lambda x: x[None], obs), None, target[None])[0]
 
         target = flat(data["target"])
-        out = {}
-        for name, key in (("feat", "obs"), ("next_feat", "next_obs")):
-            obs = jax.tree_util.tree_map(flat, data[key])
-            f = jax.lax.map(one, (obs, target), batch_size=min(config.refresh_batch_size, target.shape[0]))
-            out[name] = f.reshape(*data["target"].shape[:2], config.state_dim)
+        states = lambda obs, tgt: jax.lax.map(one, (obs, tgt), batch_size=min(config.refresh_batch_size, tgt.shape[0]))
+        shape = (*data["target"].shape[:2], config.state_dim)
+        out = {"feat": states(jax.tree_util.tree_map(flat, data["obs"]), target).reshape(shape)}
+        next_obs = jax.tree_util.tree_map(flat, data["next_obs"])
+        if not config.refresh_successors:
+            out["next_feat"] = states(next_obs, target).reshape(shape)
+            return out
+        # next states from the continuing slots' states; computed only at the other slots (if few enough)
+        own = ~buffer.continued(replay, data["terminated"] | data["truncated"]).reshape(-1)
+        bound = max(own.shape[0] // 8, 1)
+        successors = jnp.roll(out["feat"], -1, axis=1).reshape(-1, config.state_dim)
+
+        def few():
+            idx = jnp.nonzero(own, size=bound, fill_value=own.shape[0])[0]  # fill: past the end, dropped
+            take = lambda x: x[jnp.minimum(idx, own.shape[0] - 1)]
+            f = states(jax.tree_util.tree_map(take, next_obs), take(target))
+            return successors.at[idx].set(f, mode="drop")
+
+        out["next_feat"] = jax.lax.cond(
+            jnp.sum(own) <= bound, few, lambda: states(next_obs, target)
+        ).reshape(shape)
         return out
 
     def init_one(key, hypers):
