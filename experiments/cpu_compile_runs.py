@@ -16,6 +16,7 @@ import time
 import jax
 
 from rsprior_jax import config as C
+from rsprior_jax import options as O
 from rsprior_jax.drivers.measure import positive_ints, versions
 from rsprior_jax.rundir import atomic_write
 from rsprior_jax.train import init_args, make_train
@@ -30,10 +31,10 @@ def main() -> None:
     p.add_argument("--out", required=True, help="JSON file, written after every size")
     args = p.parse_args()
     try:  # a bad field or value: one sentence, before anything is compiled
-        base, _ = C.build(args.preset, set=args.set)
+        base, _ = O.build(args.preset, set=args.set)
     except ValueError as e:
         raise SystemExit(f"error: {e}")
-    fields = C.parse_pairs(args.set, "--set")
+    fields = O.parse_pairs(args.set, "--set")
     report = {"what": f"lower and compile of the {args.preset} preset's training chunk (on jax.eval_shape of init) "
                       "per number of vmapped runs, one process, no persistent compile cache",
               "device": jax.devices()[0].device_kind, "versions": versions(), "set": fields, "results": []}

@@ -19,7 +19,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from rsprior_jax import config as C  # noqa: E402
+from rsprior_jax import options as O  # noqa: E402
 from rsprior_jax import stats  # noqa: E402
 from rsprior_jax.drivers.measure import versions  # noqa: E402
 from rsprior_jax.drivers.sweep import Sweep  # noqa: E402
@@ -41,7 +41,7 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
-    cfg, hypers = C.build(args.preset, env=args.env, set={}, env_set=[], hyper=[])
+    cfg, hypers = O.build(args.preset, env=args.env, set={}, env_set=[], hyper=[])
     sweep = Sweep(cfg, {k: float(v) for k, v in hypers.items()}, parse_grid(args.grid), args.seeds, 0, None)
     times = {n: [] for n in FORMS}
     files = {}

@@ -125,10 +125,10 @@ def main(argv=None):
     import jax
 
     jax.config.update("jax_enable_compilation_cache", False)  # a cache hit would compile (and dump) nothing
-    from rsprior_jax import config as C
+    from rsprior_jax import options as O
     from rsprior_jax.train import init_args, make_train
 
-    cfg, hypers = C.build(args.preset, set=C.parse_pairs(args.set, "--set"))
+    cfg, hypers = O.build(args.preset, set=O.parse_pairs(args.set, "--set"))
     trainer = make_train(cfg)
     runs = trainer.init(*init_args(cfg, hypers, 0))
     trainer.chunk.lower(runs).compile()

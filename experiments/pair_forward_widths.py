@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rsprior_jax import config as C
+from rsprior_jax import options as O
 from rsprior_jax.drivers.measure import device_info, note
 from rsprior_jax.networks import StateNet
 from rsprior_jax.state_learning import vmap_over_runs
@@ -63,7 +64,7 @@ def main():
     a = ap.parse_args()
     widths = [int(w) for w in a.widths.split(",")]
     forms = a.forms.split(",")
-    base, _ = C.build("default", set={**C.parse_pairs(a.set, "--set"), "num_seeds": max(widths)})
+    base, _ = O.build("default", set={**O.parse_pairs(a.set, "--set"), "num_seeds": max(widths)})
     out = {"device": device_info(), "widths": widths, "forms": forms, "repeats": a.repeats,
            "state_update_steps": base.state_update_steps, "state_batch_size": base.state_batch_size,
            "conv_impl": base.conv_impl, "set": a.set, "programs": {}}

@@ -36,16 +36,16 @@ def _train_parser(sub):
 
 
 def _cmd_train(args):
-    from rsprior_jax import config as C
+    from rsprior_jax import options as O
     from rsprior_jax.drivers import runner
 
     if args.resume:
         summary = runner.train(None, None, args.resume, resume=True, progress=not args.no_progress,
                                max_chunks=args.max_chunks)
         return _report(summary, args.resume)
-    fields = C.parse_pairs(args.set, "--set")
+    fields = O.parse_pairs(args.set, "--set")
     fields.update({k: v for k, v in (("num_seeds", args.seeds), ("episodes", args.episodes)) if v is not None})
-    cfg, hypers = C.build(args.preset, env=args.env, set=fields, env_set=args.env_set, hyper=args.hyper)
+    cfg, hypers = O.build(args.preset, env=args.env, set=fields, env_set=args.env_set, hyper=args.hyper)
     out = args.out or os.path.join("runs", os.path.basename(args.env).removesuffix(".xml"),
                                    datetime.datetime.now().strftime("%Y%m%d-%H%M%S"))
     summary = runner.train(cfg, hypers, out, seed=args.seed, overwrite=args.overwrite,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from rsprior_jax import config as C
+from rsprior_jax import options as O
 from rsprior_jax import probe
 from rsprior_jax.bound_jit import BoundJit, Lazy
 from rsprior_jax.train import init_args, make_train
@@ -29,7 +30,7 @@ def test_bound_call_lower_and_compile_agree_and_take_the_array_as_an_argument():
 def test_the_chunk_takes_the_probe_set_as_an_argument():
     """The tiny preset's chunk: its probe set (256 camera images, uint8) is one of the program's parameters, and no
     constant of the program is that large."""
-    config, _ = C.build("tiny")
+    config, _ = O.build("tiny")
     trainer = make_train(config)
     (probe_set,) = trainer.chunk.consts.shapes
     assert probe_set["obs"]["camera"].shape[0] == config.probe_size
@@ -63,7 +64,7 @@ def test_lazy_consts_compile_from_their_shapes_and_are_made_once_and_checked():
 
 
 def test_probe_shapes_are_the_probe_sets_and_the_chunk_explores_only_when_ready():
-    config, _ = C.build("tiny")
+    config, _ = O.build("tiny")
     trainer = make_train(config)
     assert trainer.chunk.consts._values is None  # nothing explored to build or lower the chunk
     runs = jax.eval_shape(trainer.init, *init_args(config, C.hypers(), 0))

@@ -3,11 +3,12 @@
 import pytest
 
 from rsprior_jax import config as C
+from rsprior_jax import options as O
 from rsprior_jax.drivers import experiments as X
 
 
 def test_text_values_are_parsed_by_the_fields_type():
-    cfg, hyp = C.build("tiny", env="env3", set=["q_hidden=32,16", "cache_features=false", "state_dim=3",
+    cfg, hyp = O.build("tiny", env="env3", set=["q_hidden=32,16", "cache_features=false", "state_dim=3",
                                                "conv_impl=lax"],
                        env_set=["n_beams=20", "lidar_noise_std=0.1", "reward=orientation",
                                 "action_table=0.2,0;0.05,-1;0.05,1"],
@@ -22,11 +23,11 @@ def test_text_values_are_parsed_by_the_fields_type():
 
 
 def test_dicts_and_text_give_the_same_config():
-    text = C.build("tiny", set=["episodes=7", "cache_features=1"], env_set=["max_steps=40"], hyper=["eps=0.2"])
-    typed = C.build("tiny", set={"episodes": 7, "cache_features": True}, env_set={"max_steps": 40},
+    text = O.build("tiny", set=["episodes=7", "cache_features=1"], env_set=["max_steps=40"], hyper=["eps=0.2"])
+    typed = O.build("tiny", set={"episodes": 7, "cache_features": True}, env_set={"max_steps": 40},
                     hyper={"eps": 0.2})
     assert text[0] == typed[0] and float(text[1]["eps"]) == float(typed[1]["eps"])
-    assert C.build("tiny")[0] == C.preset("tiny").replace(env_overrides=tuple(sorted(C.PRESETS["tiny"].env_overrides)))
+    assert O.build("tiny")[0] == C.preset("tiny").replace(env_overrides=tuple(sorted(C.PRESETS["tiny"].env_overrides)))
 
 
 @pytest.mark.parametrize("kw, message", [
@@ -54,13 +55,13 @@ def test_dicts_and_text_give_the_same_config():
 ])
 def test_bad_values_are_one_sentence(kw, message):
     with pytest.raises(ValueError) as e:
-        C.build("tiny", **kw)
+        O.build("tiny", **kw)
     assert message in str(e.value) and str(e.value).count(". ") == 0
 
 
 def test_unknown_preset():
     with pytest.raises(ValueError, match="unknown preset 'huge'"):
-        C.build("huge")
+        O.build("huge")
 
 
 def test_hypers_refuse_non_finite_values():

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from rsprior_jax import config as C
+from rsprior_jax import options as O
 from rsprior_jax.drivers import memory, sweep, sweep_report
 from rsprior_jax.train import DIAGNOSTICS, make_train
 
@@ -107,7 +108,7 @@ def test_the_chunks_runs_are_one_runs_state_with_the_chunks_run_axis():
 
     cfg = C.preset("tiny")
     one = memory.one_run(cfg)
-    plan = sweep.Sweep(cfg, {k: float(v) for k, v in C.build("tiny")[1].items()}, {"w_reg": [1.0, 3.0]}, 2)
+    plan = sweep.Sweep(cfg, {k: float(v) for k, v in O.build("tiny")[1].items()}, {"w_reg": [1.0, 3.0]}, 2)
     mesh = sweep._mesh()
     n = 4 * mesh.size
     init, _ = sweep._compiled(make_train(cfg.replace(num_seeds=n // mesh.size)), mesh)

@@ -1,8 +1,9 @@
 import time, sys, jax, json
 from rsprior_jax import config as C
+from rsprior_jax import options as O
 from rsprior_jax.train import init_args, make_train
 runs=int(sys.argv[1])
-base,_=C.build("default", set=[])
+base,_=O.build("default", set=[])
 config=base.replace(num_seeds=runs)
 tr=make_train(config)
 shapes=jax.eval_shape(tr.init,*init_args(config,C.hypers(),0))

@@ -1,9 +1,10 @@
 import time, sys, jax, json
 from rsprior_jax import config as C
+from rsprior_jax import options as O
 from rsprior_jax.train import init_args, make_train
 out=[]
 for runs in [10, 48, 10, 48]:
-    base,_=C.build("default", set=[]); config=base.replace(num_seeds=runs)
+    base,_=O.build("default", set=[]); config=base.replace(num_seeds=runs)
     t=time.perf_counter(); tr=make_train(config); mk=time.perf_counter()-t
     shapes=jax.eval_shape(tr.init,*init_args(config,C.hypers(),0))
     t=time.perf_counter(); traced=tr.chunk.trace(shapes); ts=time.perf_counter()-t

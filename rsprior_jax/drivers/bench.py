@@ -66,6 +66,7 @@ import jax
 import numpy as np
 
 from rsprior_jax import config as C
+from rsprior_jax import options as O
 from rsprior_jax import envs
 from rsprior_jax.drivers.baseline import SequentialNavEnv, run_sequential
 from rsprior_jax.drivers.bench_profile import bench_profile
@@ -308,8 +309,8 @@ def main(argv=None) -> dict:
                 save()
     if {"train", "runs", "seq_train", "state_update", "profile"} & set(args.sections):
         fields = {"episodes": args.episodes} if args.episodes else {}
-        fields.update(C.parse_pairs(args.set, "--set"))
-        tcfg, _ = C.build(args.preset, env=args.env, set=fields, env_set=overrides)
+        fields.update(O.parse_pairs(args.set, "--set"))
+        tcfg, _ = O.build(args.preset, env=args.env, set=fields, env_set=overrides)
         if "state_update" in args.sections:  # refused before the other sections spend their time
             try:
                 check_state_update(tcfg)

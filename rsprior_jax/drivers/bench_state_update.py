@@ -11,7 +11,7 @@ import jax
 import numpy as np
 
 from rsprior_jax import config as C
-from rsprior_jax.drivers.loop import budget_reached, run_chunks
+from rsprior_jax.drivers.loop import UpdateTimeline, budget_reached, run_chunks
 from rsprior_jax.drivers.measure import WARMUP_RUNS, budget_env_steps, device_info, note, spread, timed_call
 from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.state_learning import vmap_over_runs
@@ -117,15 +117,10 @@ def bench_state_update_modes(config, seed: int = 0, repeats: int = 3, episodes: 
         trainings = []
         for repeat in range(repeats):
             runs = jax.block_until_ready(init())
-            chunks, last = [], [np.asarray(runs.state_updates)]  # (seconds, State-Net updates in the chunk)
-
-            def on_chunk(_i, new, _m, seconds):
-                updates = np.asarray(new.state_updates)
-                chunks.append((seconds, int((updates - last[0]).sum())))
-                last[0] = updates
-
-            runs = run_chunks(compiled, runs, on_chunk, signals=False, done=budget_reached(cfg.episodes),
+            timeline = UpdateTimeline(runs.state_updates)  # (seconds, State-Net updates in the chunk)
+            runs = run_chunks(compiled, runs, timeline, signals=False, done=budget_reached(cfg.episodes),
                               limit=chunk_limit(cfg, trainer.env.config.max_steps)).runs
+            chunks = timeline.chunks
             env_steps = int(np.asarray(runs.env_steps).sum()) * cfg.num_envs
             in_budget = budget_env_steps(runs, cfg.episodes, cfg.num_envs)
             total = sum(t for t, _ in chunks)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from rsprior_jax import config as C
+from rsprior_jax import options as O
 
 EXPERIMENTS: dict[str, dict] = {
     "priors_reward": dict(about="reward-shaped priors, camera+LiDAR, n=5, env1, distance reward (the default)"),
@@ -59,10 +60,10 @@ def experiment(name: str, preset: str = "default", **overrides) -> tuple[C.Train
         raise ValueError(f"unknown experiment {name!r}; use one of {', '.join(EXPERIMENTS)}.")
     spec = EXPERIMENTS[name]
     try:
-        fields, env_options, hyper = C.split_options(overrides)
+        fields, env_options, hyper = O.split_options(overrides)
     except ValueError as e:
         raise ValueError(f"{str(e).rstrip('.')} (experiment {name!r}).") from None
-    return C.build(preset, set={**spec.get("config", {}), **fields}, env_set={**spec.get("env", {}), **env_options},
+    return O.build(preset, set={**spec.get("config", {}), **fields}, env_set={**spec.get("env", {}), **env_options},
                    hyper={**spec.get("hypers", {}), **hyper})
 
 

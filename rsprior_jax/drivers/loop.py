@@ -58,6 +58,23 @@ class LoopResult:
     """None (the runs are done or at the chunk limit), "max_chunks", "request" (``should_stop``) or a signal number."""
 
 
+class UpdateTimeline:
+    """An ``on_chunk`` of ``run_chunks`` that keeps each chunk's seconds and the State-Net updates it held: ``chunks``,
+    [[seconds, updates], ...]. `updates_before`: the runs' update counters before the first chunk; `host` brings
+    the counters to the host; `then`: another ``on_chunk`` called after it."""
+
+    def __init__(self, updates_before, host: Callable = np.asarray, then: Callable | None = None):
+        self.last, self.host, self.then = np.asarray(updates_before), host, then
+        self.chunks = []
+
+    def __call__(self, i, runs, metrics, seconds):
+        updates = self.host(runs.state_updates)
+        self.chunks.append([seconds, int((updates - self.last).sum())])
+        self.last = updates
+        if self.then is not None:
+            self.then(i, runs, metrics, seconds)
+
+
 def budget_reached(episodes: int, host: Callable = np.asarray) -> Callable:
     """``done(runs)``: every run has completed `episodes` (``host`` brings the counts to the host)."""
     return lambda runs: int(host(runs.episodes).min()) >= episodes

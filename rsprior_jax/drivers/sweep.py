@@ -64,15 +64,16 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from rsprior_jax import config as C
+from rsprior_jax import options as O
 from rsprior_jax.bound_jit import BoundJit
 from rsprior_jax.drivers import plots
 from rsprior_jax.drivers.ahead import chunk_ahead, trainer_identity
-from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
+from rsprior_jax.drivers.loop import StopSignals, UpdateTimeline, budget_reached, run_chunks
 from rsprior_jax.drivers.measure import run_budget_env_steps
 from rsprior_jax.drivers.memory import auto_chunk_size, one_run, tree_bytes
 from rsprior_jax.drivers.sweep_grid import grid_points, parse_grid, parse_points, point_label
-from rsprior_jax.drivers.sweep_report import CURVE_WINDOW, WINDOW, write_report
-from rsprior_jax.rundir import RunFolderError, TrainingError, atomic_write, restore_checkpoint, summarize_log
+from rsprior_jax.drivers.sweep_report import run_results, write_report
+from rsprior_jax.rundir import RunFolderError, TrainingError, atomic_write, restore_checkpoint
 from rsprior_jax.schedule import chunk_limit
 from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, make_train
 
@@ -171,22 +172,6 @@ def _compiled(trainer, mesh):
     chunk = jax.jit(jax.shard_map(trainer.chunk.fn, mesh=mesh, in_specs=(spec, P()), out_specs=(spec, spec),
                                   check_vma=False), donate_argnums=0)
     return init, BoundJit(chunk, trainer.chunk.consts.placed(NamedSharding(mesh, P())))
-
-
-def window_curve(values, k: int, window: int = CURVE_WINDOW) -> list[float]:
-    """Mean of `values`' first `k` entries per consecutive `window` (the last window may be shorter)."""
-    x = np.asarray(values, float)[:k]
-    return [float(x[i:i + window].mean()) for i in range(0, k, window)]
-
-
-def run_results(log, episodes, window=WINDOW):
-    """Per-run outcome (results.csv columns and the curves) from the episode log {field: [R, budget]} and counts [R]."""
-    summary = summarize_log(log, episodes, window)
-    return [{"success_rate": summary["last_success"][r], "crash_ratio": summary["last_crash"][r],
-             "mean_return": summary["last_return"][r], "return_auc": summary["return_auc"][r],
-             "episodes": int(episodes[r]), "curve_window": CURVE_WINDOW,
-             "success_curve": window_curve(log["reached"][r], int(episodes[r])),
-             "crash_curve": window_curve(log["crashed"][r], int(episodes[r]))} for r in range(len(episodes))]
 
 
 def json_safe(value):
@@ -299,27 +284,19 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                         manager.delete(step)
                 else:
                     log(f"continuing the interrupted chunk of runs {members[0]}..{members[-1]} at chunk step {steps}")
-        # The timeline of the compiled chunks: each one's seconds and the State-Net updates it held (a fresh chunk's
-        # runs start with none, so nothing waits for init here; a restored one is on the host already).
-        updates_before = [np.zeros(chunk_size, np.int64) if runs is None else _to_host(runs.state_updates)]
-        timeline = []
-
-        def after_chunk(_i, new, _metrics, seconds):
-            imports_begin()
-            updates = _to_host(new.state_updates)
-            timeline.append([round(seconds, 6), int((updates - updates_before[0]).sum())])
-            updates_before[0] = updates
-
+        # each compiled chunk's seconds and updates (a fresh chunk's runs have none yet: nothing waits for init)
+        timeline = UpdateTimeline(np.zeros(chunk_size) if runs is None else _to_host(runs.state_updates), _to_host,
+                                  then=imports_begin)
         if runs is None:
             runs = init_ahead.get()(*args)
-        result = run_chunks(lambda r: ahead.get()(r), runs, after_chunk, should_stop=stopping, signals=False,
+        result = run_chunks(lambda r: ahead.get()(r), runs, timeline, should_stop=stopping, signals=False,
                             start=steps, limit=limit, done=budget_reached(sweep.config.episodes, _to_host))
         runs = result.runs
         if lead:
             os.makedirs(os.path.join(out, "timeline"), exist_ok=True)
             atomic_write(os.path.join(out, "timeline", f"runs_{members[0]:05d}.json"), json.dumps(
                 {"members": [members[0], members[-1]], "start_chunk": steps, "stopped": result.stopped is not None,
-                 "chunks": timeline}))
+                 "chunks": [[round(t, 6), n] for t, n in timeline.chunks]}))
         jax.block_until_ready(runs.episodes)
         wall = elapsed + time.perf_counter() - t0
         if result.stopped is not None:
@@ -429,10 +406,10 @@ def main(argv=None):
             raise ValueError("--heatmap names two grid axes; it needs --grid, not --point.")
         if heat and (len(heat) != 2 or any(a not in grid for a in heat)):
             raise ValueError(f"--heatmap {args.heatmap!r} must name two grid axes, e.g. {','.join(list(grid)[:2])}.")
-        fields = C.parse_pairs(args.set, "--set")
+        fields = O.parse_pairs(args.set, "--set")
         if args.episodes is not None:
             fields["episodes"] = args.episodes
-        cfg, hypers = C.build(args.preset, env=args.env, set=fields, env_set=args.env_set, hyper=args.hyper)
+        cfg, hypers = O.build(args.preset, env=args.env, set=fields, env_set=args.env_set, hyper=args.hyper)
         base = {k: float(v) for k, v in hypers.items()}
         if named is not None:
             named = parse_points(args.point, base)  # now also: two points with the same hyperparameters

@@ -10,6 +10,7 @@ import re
 import numpy as np
 
 from rsprior_jax import config as C
+from rsprior_jax import options as O
 
 
 def parse_grid(text: str | list[str]) -> dict[str, list[float]]:
@@ -31,7 +32,7 @@ def parse_grid(text: str | list[str]) -> dict[str, list[float]]:
             raise ValueError(f"grid axis {name!r} has no values; give them as {name}=v1,v2.")
         vals = []
         for v in parts:
-            x = C.parse_value("grid value", name, v, 0.0)
+            x = O.parse_value("grid value", name, v, 0.0)
             if not math.isfinite(x) or x < 0:
                 raise ValueError(f"grid value {name}={v} is invalid; values must be finite numbers >= 0.")
             same = [u for u in vals if np.float32(u) == np.float32(x)]  # compared as the float32 the runs get
@@ -87,7 +88,7 @@ def parse_points(items, base: dict | None = None) -> list[tuple[str, dict[str, f
                                  f"hyperparameters only: {', '.join(C.DEFAULT_HYPERS)}.")
             if key in over:
                 raise ValueError(f"hyperparameter {key!r} is given twice in point {name!r}.")
-            x = C.parse_value("point value", f"{name}: {key}", value, 0.0)
+            x = O.parse_value("point value", f"{name}: {key}", value, 0.0)
             if not math.isfinite(x) or x < 0:
                 raise ValueError(f"point value {name}: {key}={value} is invalid; values must be finite numbers >= 0.")
             over[key] = x

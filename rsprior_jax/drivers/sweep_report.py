@@ -11,7 +11,7 @@ import jax
 import numpy as np
 
 from rsprior_jax import config as C, stats, stats_text
-from rsprior_jax.rundir import atomic_write, csv_text
+from rsprior_jax.rundir import atomic_write, csv_text, summarize_log
 from rsprior_jax.train import DIAGNOSTICS
 
 # chunk: the first run of the chunk a run was trained in; chunk_wall_s: that chunk's wall time
@@ -30,6 +30,22 @@ _DIAGNOSTIC_OF = {column: k for k, column in DIAGNOSTIC_COLUMNS.items()}
 WINDOW = 100  # final success / crash / return: over each run's last WINDOW training episodes
 CURVE_WINDOW = 50  # the run files' success_curve / crash_curve: means per CURVE_WINDOW episodes
 HEADING = "probe_r2_heading"
+
+
+def window_curve(values, k: int, window: int = CURVE_WINDOW) -> list[float]:
+    """Mean of `values`' first `k` entries per consecutive `window` (the last window may be shorter)."""
+    x = np.asarray(values, float)[:k]
+    return [float(x[i:i + window].mean()) for i in range(0, k, window)]
+
+
+def run_results(log, episodes, window=WINDOW):
+    """Per-run outcome (results.csv columns and the curves) from the episode log {field: [R, budget]} and counts [R]."""
+    summary = summarize_log(log, episodes, window)
+    return [{"success_rate": summary["last_success"][r], "crash_ratio": summary["last_crash"][r],
+             "mean_return": summary["last_return"][r], "return_auc": summary["return_auc"][r],
+             "episodes": int(episodes[r]), "curve_window": CURVE_WINDOW,
+             "success_curve": window_curve(log["reached"][r], int(episodes[r])),
+             "crash_curve": window_curve(log["crashed"][r], int(episodes[r]))} for r in range(len(episodes))]
 
 
 def _number(value):
