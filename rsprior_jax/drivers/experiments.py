@@ -50,7 +50,7 @@ STUDIES: dict[str, tuple] = {
 
 
 def experiment(name: str, preset: str = "default", **overrides) -> tuple[C.TrainConfig, dict[str, Any]]:
-    """The named experiment on `preset` -> (TrainConfig, hyperparameters), through ``config.build``.
+    """The named experiment on `preset` -> (TrainConfig, hyperparameters), through ``options.build``.
 
     ``overrides`` go by name to TrainConfig fields, env options or hyperparameters, e.g.
     ``experiment("two_targets", "tiny", num_seeds=1, n_beams=20, lr_q=3e-4)``, over the
