@@ -121,9 +121,7 @@ def main():
             t0 = time.perf_counter()
             jax.block_until_ready(acting[impl][0](*acting[impl][1]))
             out[f"acting_forward_{impl}"]["times_s"].append(time.perf_counter() - t0)
-    parts = ("refresh_one_run", "refresh_one_run", "acting_forward")
-    timed = [*out["programs"].values()] + [out[f"{k}_{i}{'_successors' if j == 1 else ''}"]
-                                           for i in impls for j, k in enumerate(parts)]
+    timed = [*out["programs"].values()] + [v for k, v in out.items() if k.startswith(("refresh_", "acting_"))]
     for p in timed:
         p["median_s"] = statistics.median(p["times_s"])
     E = base.state_update_steps

@@ -190,13 +190,11 @@ class TrainConfig:
             bad("pair_forward", f"use one of {PAIR_FORWARDS}")
         if self.state_update_mode not in STATE_UPDATE_MODES:
             bad("state_update_mode", f"use one of {STATE_UPDATE_MODES}")
-        for name in ("coalesce_wait_steps", "coalesce_group"):
+        for name in ("coalesce_wait_steps", "coalesce_group", "coalesce_wide_group"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 bad(name, "it must be a non-negative integer")
-        if not isinstance(self.coalesce_wide_group, int) or isinstance(self.coalesce_wide_group, bool) or (
-            self.coalesce_wide_group and self.coalesce_wide_group <= self.coalesce_group
-        ) or self.coalesce_wide_group < 0:
+        if 0 < self.coalesce_wide_group <= self.coalesce_group:
             bad("coalesce_wide_group", f"it must be 0 or larger than coalesce_group={self.coalesce_group}")
         if self.representation not in REPRESENTATIONS:
             bad("representation", f"use one of {REPRESENTATIONS}")

@@ -10,19 +10,7 @@ import pytest
 from rsprior_jax import config as C
 from rsprior_jax.train import init_args, make_train
 
-
-def _random_replay(replay, seed=0):
-    rng = np.random.default_rng(seed)
-    leaves, tree = jax.tree_util.tree_flatten(replay.data)
-
-    def fill(x):
-        if x.dtype == jnp.uint8:
-            return jnp.asarray(rng.integers(0, 256, x.shape), jnp.uint8)
-        if x.dtype == jnp.bool_ or jnp.issubdtype(x.dtype, jnp.integer):
-            return x
-        return jnp.asarray(rng.uniform(0.1, 3.5, x.shape), x.dtype)
-
-    return replay.replace(data=jax.tree_util.tree_unflatten(tree, [fill(x) for x in leaves]))
+from replays import random_replay
 
 
 @pytest.mark.parametrize("impl", ["slices", "patches"])
@@ -31,7 +19,7 @@ def test_refresh_within_rounding_of_lax(impl):
     ref = make_train(base)
     runs = ref.init(*init_args(base, C.hypers(), 0))
     s_params = jax.tree_util.tree_map(lambda x: x[0], runs.s_params)
-    replay = _random_replay(jax.tree_util.tree_map(lambda x: x[0], runs.replay))
+    replay = random_replay(jax.tree_util.tree_map(lambda x: x[0], runs.replay))
     want = jax.jit(ref.refresh_features)(s_params, replay)
     got = jax.jit(make_train(base.replace(forward_conv_impl=impl)).refresh_features)(s_params, replay)
     for k in ("feat", "next_feat"):

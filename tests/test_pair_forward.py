@@ -14,23 +14,7 @@ from rsprior_jax import config as C
 from rsprior_jax.networks import Decoder, StateNet
 from rsprior_jax.state_learning import make_state_learning
 
-
-def _random_replay(example, num_envs, capacity, seed=0):
-    replay = buffer.init(example, num_envs, capacity)
-    leaves, tree = jax.tree_util.tree_flatten(replay.data)
-    rng = np.random.default_rng(seed)
-
-    def fill(x):
-        if x.dtype == jnp.uint8:
-            return jnp.asarray(rng.integers(0, 256, x.shape), jnp.uint8)
-        if x.dtype == jnp.bool_:
-            return jnp.asarray(rng.random(x.shape) < 0.05)
-        if jnp.issubdtype(x.dtype, jnp.integer):
-            return jnp.asarray(rng.integers(0, 3, x.shape), x.dtype)
-        return jnp.asarray(rng.uniform(-1.0, 3.5, x.shape), x.dtype)
-
-    data = jax.tree_util.tree_unflatten(tree, [fill(x) for x in leaves])
-    return replay.replace(data=data, count=jnp.int32(capacity))
+from replays import random_replay
 
 
 @pytest.fixture(scope="module", params=["patches", "slices"])
@@ -44,7 +28,7 @@ def setup(request):
         action=jnp.zeros((), jnp.int32), reward=jnp.zeros(()), terminated=jnp.zeros((), bool),
         truncated=jnp.zeros((), bool), target=jnp.zeros(2),
     )
-    replay = _random_replay(example, cfg.num_envs, 64)
+    replay = random_replay(buffer.init(example, cfg.num_envs, 64))
     params = net.init(jax.random.PRNGKey(0), example["obs"]["camera"][None], example["obs"]["lidar"][None])
     hypers = C.hypers(w_branch=0.5)  # the branch priors on too: the joint pass feeds them its halves
     learnings = {
@@ -103,7 +87,7 @@ def test_joint_pass_feeds_each_half_its_target():
     obs = {"camera": jnp.zeros((H, W, 3), jnp.uint8), "lidar": jnp.zeros(beams)}
     example = dict(obs=obs, next_obs=obs, action=jnp.zeros((), jnp.int32), reward=jnp.zeros(()),
                    terminated=jnp.zeros((), bool), truncated=jnp.zeros((), bool), target=jnp.zeros(2))
-    replay = _random_replay(example, cfg.num_envs, 64, seed=1)
+    replay = random_replay(buffer.init(example, cfg.num_envs, 64), seed=1)
     params = net.init(jax.random.PRNGKey(0), obs["camera"][None], obs["lidar"][None], jnp.zeros((1, 2)))
     values = {}
     for pf in C.PAIR_FORWARDS:
