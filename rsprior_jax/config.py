@@ -80,12 +80,14 @@ class TrainConfig:
     """Observations per pass when the cached states are refreshed (the replay in ceil(N*capacity/this) sequential
     passes; more is faster and needs more memory).
     """
-    refresh_successors: bool = False
+    refresh_successors: bool = True
     """The cached-state refresh takes a transition's next state from the state of the slot after it where that slot
     continues it (``buffer.continued``: its observation is the transition's next observation), and computes next
     observations' states only for the others (episode ends and each env's newest slot; all of them if they are more
     than an eighth of the replay). About half the refresh's State-Net passes; the same states where the State-Net's
-    result does not depend on an image's place in its batch."""
+    result does not depend on an image's place in its batch, else within float rounding. The default since
+    2026-12-24 (False before): on one H200 the refresh took 0.611x the time, and a 48-run sweep's chunk 0.955x and
+    0.912x (BENCHMARKS.md, hypothesis 28)."""
     conv_impl: str = "slices"
     """Convolutions of the State-Net update's gradient steps: 'lax' (nn.Conv), 'patches' (patches @ kernel, the patches
     taken by a patch convolution) or 'slices' (the same patches taken by strided slices, exact copies with a cheap
@@ -125,11 +127,12 @@ class TrainConfig:
     """'coalesce' mode: 0, a release computes every run's update in one vmapped program (kept by the waiting runs);
     G > 0, only the waiting runs', gathered G at a time into a G-wide vmapped program (ceil(waiting / G) of them;
     min(G, runs) wide). Other modes ignore it."""
-    coalesce_wide_group: int = 0
-    """'coalesce' mode with G > 0: 0, every group is G wide; W > G, a release also has a W-wide program, and its first
-    groups are W wide where they are at least half full (``state_updates.grouped_steps``), the rest G wide. A wider
-    program costs less per run (BENCHMARKS.md, hypothesis 24), but on one H200 W=16 showed no gain in a 48-run sweep
-    of 300 episodes (hypothesis 25), and a second program in the chunk compiles longer."""
+    coalesce_wide_group: int = 16
+    """'coalesce' mode with G > 0: W > G, a release also has a W-wide program (min(W, runs) wide), and its first
+    groups are W wide where they are at least half full (``state_updates.grouped_steps``), the rest G wide; 0, or
+    any W <= G, every group is G wide. A wider program costs less per run, and a second program in the chunk
+    compiles longer. W=16 is the default since 2026-12-24 (0 before): on one H200 a 48-run sweep of 1200 episodes
+    spent 0.884x and 0.880x the chunk time (hypothesis 27), where at 300 episodes no gain showed (hypothesis 25)."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
     fusion: str = "rmsnorm"
@@ -194,8 +197,6 @@ class TrainConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 bad(name, "it must be a non-negative integer")
-        if 0 < self.coalesce_wide_group <= self.coalesce_group:
-            bad("coalesce_wide_group", f"it must be 0 or larger than coalesce_group={self.coalesce_group}")
         if self.representation not in REPRESENTATIONS:
             bad("representation", f"use one of {REPRESENTATIONS}")
         if self.prior_kind not in KINDS:
@@ -282,6 +283,8 @@ PREDATED_FIELDS = {
     "state_update_mode": "map",
     "coalesce_group": 0,
     "pair_forward": "apart",
+    "coalesce_wide_group": 0,
+    "refresh_successors": False,
 }
 
 
@@ -306,6 +309,8 @@ PRESETS = {
         conv_impl="patches",  # faster State-Net updates on the CPU (BENCHMARKS.md)
         state_update_mode="map",  # the default's until 2026-12-22, which the CPU tests' reference runs were made with
         pair_forward="apart",  # the default's until 2026-12-24, as the CPU tests' reference runs were made
+        refresh_successors=False,  # likewise (its states agree within rounding, not bit for bit)
+        coalesce_wide_group=0,  # likewise, where a test runs 'coalesce'
         env_overrides=(("n_beams", 40), ("max_steps", 60)),
         probe_size=256,
     ),  # a smaller probe set: quicker to explore and to score on this CPU

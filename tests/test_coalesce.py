@@ -207,12 +207,15 @@ def test_finished_and_far_runs_do_not_block(coalesced):
     assert np.asarray(runs.update_wait).tolist() == [-1, 0, -1]
 
 
-@pytest.mark.parametrize("group,wide", [(1, 0), (2, 0), (3, 0), (5, 0), (1, 2), (1, 3), (2, 4), (2, 5)])
+@pytest.mark.parametrize(
+    "group,wide", [(1, 0), (2, 0), (3, 0), (5, 0), (1, 2), (1, 3), (2, 4), (2, 5), (2, 2), (3, 1), (1, 16)]
+)
 @pytest.mark.parametrize("due", [[1, 0, 1, 1, 0], [0, 0, 0, 0, 0], [1, 1, 1, 1, 1], [0, 0, 0, 0, 1]])
 def test_grouped_steps_compute_the_due_runs_only(group, wide, due):
     """grouped_steps on a stand-in update (per-run arithmetic): a due run gets the vmapped result, exactly; a run
     not due keeps its params, optimiser, terms and key, its fractions zero; the pad slots write nothing. With a
-    wide program (`wide` > 0) beside the narrow one, the same."""
+    wide program (`wide` > 0) beside the narrow one, the same; `wide` <= `group` is no wide program, and a `wide`
+    past the runs is as wide as the runs (the default 16 with fewer runs)."""
     from types import SimpleNamespace
 
     from rsprior_jax.state_updates import grouped_steps

@@ -49,8 +49,6 @@ def test_dicts_and_text_give_the_same_config():
     (dict(set=["state_dim=0"]), "config state_dim=0 is invalid"),
     (dict(set=["coalesce_group=-1"]), "config coalesce_group=-1 is invalid; it must be a non-negative integer."),
     (dict(set=["coalesce_wait_steps=-2"]), "config coalesce_wait_steps=-2 is invalid"),
-    (dict(set=["coalesce_group=4", "coalesce_wide_group=4"]),
-     "config coalesce_wide_group=4 is invalid; it must be 0 or larger than coalesce_group=4."),
     (dict(set=["pair_forward=both"]), "config pair_forward='both' is invalid; use one of ('apart', 'joint')."),
 ])
 def test_bad_values_are_one_sentence(kw, message):
@@ -77,3 +75,10 @@ def test_experiment_layers_preset_experiment_and_overrides():
     assert float(hyp["lr_q"]) == pytest.approx(3e-4)
     with pytest.raises(ValueError, match="unknown option.*bogus.*experiment 'true_pose'"):
         X.experiment("true_pose", "tiny", bogus=1)
+
+
+def test_a_wide_group_no_wider_than_the_group_is_none():
+    """coalesce_wide_group (16 by default) at or below coalesce_group means every group is coalesce_group wide: a
+    larger group alone is a valid setting, not an error."""
+    assert O.build("default", set=["coalesce_group=16"])[0].coalesce_wide_group == 16
+    assert O.build("default", set=["coalesce_group=32"])[0].coalesce_group == 32

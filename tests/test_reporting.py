@@ -156,8 +156,12 @@ def test_update_defaults_and_files_that_predate_the_fields(tmp_path):
     default, tiny = C.preset("default"), C.preset("tiny")
     assert (default.state_update_mode, default.coalesce_group, default.conv_impl) == ("coalesce", 4, "slices")
     assert (tiny.state_update_mode, tiny.conv_impl) == ("map", "patches")
-    fields = ("conv_impl", "state_update_mode", "coalesce_group")
+    # since 2026-12-24 the default also has 16-wide groups and the refresh from successors; tiny keeps neither
+    assert (default.coalesce_wide_group, default.refresh_successors) == (16, True)
+    assert (tiny.coalesce_wide_group, tiny.refresh_successors, tiny.pair_forward) == (0, False, "apart")
+    fields = ("conv_impl", "state_update_mode", "coalesce_group", "coalesce_wide_group", "refresh_successors")
     old = {k: v for k, v in dataclasses.asdict(C.preset("default")).items() if k not in fields}
     (tmp_path / "config.json").write_text(json.dumps({"config": old, "hypers": {}, "seed": 1}))
     config, _, _ = rundir.load_config(str(tmp_path))
     assert (config.conv_impl, config.state_update_mode, config.coalesce_group) == ("lax", "map", 0)
+    assert (config.coalesce_wide_group, config.refresh_successors) == (0, False)
