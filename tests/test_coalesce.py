@@ -214,8 +214,8 @@ def test_finished_and_far_runs_do_not_block(coalesced):
 def test_grouped_steps_compute_the_due_runs_only(group, wide, due):
     """grouped_steps on a stand-in update (per-run arithmetic): a due run gets the vmapped result, exactly; a run
     not due keeps its params, optimiser, terms and key, its fractions zero; the pad slots write nothing. With a
-    wide program (`wide` > 0) beside the narrow one, the same; `wide` <= `group` is no wide program, and a `wide`
-    past the runs is as wide as the runs (the default 16 with fewer runs)."""
+    wide program (`wide` > 0) beside the narrow one, the same; `wide` <= `group` is no wide program, nor is a `wide`
+    past the runs (the default 16 with fewer runs)."""
     from types import SimpleNamespace
 
     from rsprior_jax.state_updates import grouped_steps
