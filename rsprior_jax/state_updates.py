@@ -184,12 +184,13 @@ def grouped_steps(steps, runs, due, group: int, gates, fractions: tuple = priors
     The due runs, in run order, are gathered `group` at a time (their variables and replays) into one
     `group`-wide ``vmap`` of ``steps``, ceil(due / group) programs in a ``while`` loop, and their results
     scattered back; the last group is padded with an index past the runs, whose results are dropped. With
-    `wide` W > `group` and at least W runs, the first of them are gathered W at a time instead, by a W-wide program in a loop of its
-    own, as many as are at least half full (n // W, and one more where n % W > W / 2, for n due runs), and the rest
-    `group` at a time: a wider program costs less per run (BENCHMARKS.md, hypothesis 24), so a large release
-    runs fewer, wider programs. Each group copies its runs' whole replays (the gradient steps sample from them).
-    `gates(hypers)`: the loss's optional parts any of the group's runs needs (``StateLearning.gates``), passed to
-    ``steps`` unbatched. `fractions`: the keys of ``steps``' fractions (f32 scalars per run)."""
+    `wide` W > `group` and at least W runs, the first of them are gathered W at a time instead, by a W-wide
+    program in a loop of its own, as many as are at least half full (n // W, and one more where n % W > W / 2, for n
+    due runs), and the rest `group` at a time: a wider program costs less per run (BENCHMARKS.md, hypotheses 24 and
+    27), so a large release runs fewer, wider programs. Each group copies its runs' whole replays (the gradient
+    steps sample from them). `gates(hypers)`: the loss's optional parts any of the group's runs needs
+    (``StateLearning.gates``), passed to ``steps`` unbatched. `fractions`: the keys of ``steps``' fractions (f32
+    scalars per run)."""
     n_runs = due.shape[0]
     group = min(group, n_runs)  # a wider program would compute only pad slots
     # a wide program only where the runs fill it: below W runs it would be one more program to compile for a gain

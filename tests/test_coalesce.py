@@ -153,6 +153,30 @@ def test_wide_and_narrow_groups_equal_the_wide_release_through_the_first_update(
     _through_first_update(_at_first_update(mixed), _at_first_update(steps[:n]))
 
 
+def test_the_default_pair_wide_groups_and_the_refresh_from_successors_in_one_trainer(coalesced):
+    """The default preset's pair (a wide program beside the groups, the refresh from successors; the tiny preset has
+    neither) in one trainer, at tiny's size (coalesce_group=1, coalesce_wide_group=2, 3 runs): the same releases on
+    the same lockstep steps as the 3-wide release through the first update, within float reassociation, and after
+    it every run's cached states equal a fresh State-Net pass of its own replay, obs and next obs."""
+    _, steps = coalesced
+    first = lambda r: int(np.asarray(r.state_updates).min()) >= 1
+    tr, both = _steps("coalesce", until=first, coalesce_group=1, coalesce_wide_group=2, refresh_successors=True)
+    n = len(both)
+    for (b, a), (bb, ab) in zip(steps[:n], both):
+        np.testing.assert_array_equal(np.asarray(ab.state_updates), np.asarray(a.state_updates))
+        np.testing.assert_array_equal(np.asarray(ab.update_wait), np.asarray(a.update_wait))
+    _through_first_update(_at_first_update(both), _at_first_update(steps[:n]))
+    runs = both[-1][1]
+    d, count = runs.replay.data, np.asarray(runs.replay.count)
+    for r in range(RUN["num_seeds"]):
+        p = jax.tree_util.tree_map(lambda x: x[r], runs.s_params)
+        for env in range(d["feat"].shape[1]):
+            k = int(count[r])
+            for feat, obs in (("feat", "obs"), ("next_feat", "next_obs")):
+                fresh = tr.state_net.apply(p, d[obs]["camera"][r, env, :k], d[obs]["lidar"][r, env, :k])
+                np.testing.assert_allclose(d[feat][r, env, :k], fresh, atol=1e-5, err_msg=f"{feat} {r} {env}")
+
+
 def test_equal_to_map_through_the_first_update(coalesced):
     """Bit for bit up to the first State-Net update; the update itself within float reassociation."""
     _, steps = coalesced
