@@ -131,9 +131,9 @@ class TrainConfig:
     """'coalesce' mode with G > 0: W > G and at least W runs, a release also has a W-wide program, and its first
     groups are W wide where they are at least half full (``state_updates.grouped_steps``), the rest G wide; 0, any
     W <= G, or fewer than W runs (``make train``'s 10 seeds), every group is G wide. A wider program costs less per
-    run, and a second program in the chunk compiles longer (6-9 s more on one H200). W=16 is the default since
-    2026-12-24 (0 before): on one H200 a 48-run sweep of 1200 episodes spent 0.884x and 0.880x the chunk time
-    (hypothesis 27), where at 300 episodes no gain showed (hypothesis 25)."""
+    run, and a second program in the chunk compiles longer (the first chunk 6-10 s longer on one H200). W=16 is
+    the default since 2026-12-24 (0 before): on one H200 a 48-run sweep of 1200 episodes spent 0.884x and 0.880x
+    the chunk time (hypothesis 27), where at 300 episodes no gain showed (hypothesis 25)."""
     eval_episodes: int = 32
     """Greedy episodes per run in the final evaluation."""
     fusion: str = "rmsnorm"
