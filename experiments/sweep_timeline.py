@@ -12,7 +12,7 @@ chunk's start and its time), a digest of every run's results less the timing col
 same runs show the same digest, and (where the table has ``budget_env_steps``) the runs' env steps in their budgets
 over the chunks' wall time (what was left of the compile included), the training rate at the sweep's size. With the
 sweep's ``timeline/`` beside the log (LOG with _timeline for .log): its compiled chunks with and without State-Net
-updates (``chunks``). A field the log does not show is left out.
+updates and each chunk of runs' first (``chunks``). A field the log does not show is left out.
 """
 
 import csv
@@ -57,19 +57,23 @@ def results(path) -> dict:
 
 def chunks(folder) -> dict:
     """The compiled chunks of a sweep's ``timeline/`` folder (copied beside the log as LOG with _timeline for .log):
-    how many, how many held a State-Net update, the seconds of each kind, the median of those without one, and the
-    run-updates of each chunk that held any."""
-    times = []
+    how many, how many held a State-Net update, the seconds of each kind, the median of those without one, the
+    run-updates of each chunk that held any, and each chunk of runs' first compiled chunk (``first_chunk_s``: its
+    executable compiled or loaded from the cache, and run the first time)."""
+    times, first = [], []
     for name in sorted(os.listdir(folder)):
         with open(os.path.join(folder, name)) as f:
-            times += json.load(f)["chunks"]
+            these = json.load(f)["chunks"]
+        times += these
+        first += [these[0][0]] if these else []
     with_update = [(t, n) for t, n in times if n]
     without = sorted(t for t, n in times if not n)
     return {"chunks": len(times), "chunks_with_update": len(with_update),
             "seconds_with_update": round(sum(t for t, _ in with_update), 3),
             "seconds_without_update": round(sum(without), 3),
             "chunk_without_update_median_s": without[len(without) // 2] if without else None,
-            "run_updates": sum(n for _, n in with_update), "updates_per_chunk_with_update": [n for _, n in with_update]}
+            "run_updates": sum(n for _, n in with_update), "updates_per_chunk_with_update": [n for _, n in with_update],
+            "first_chunk_s": first}
 
 
 def main(paths) -> dict:

@@ -61,3 +61,4 @@ def test_a_sweeps_chunk_timeline(tmp_path):
     assert t["chunks"] == 5 and t["chunks_with_update"] == 2 and t["run_updates"] == 53
     assert t["seconds_with_update"] == 3.4 and t["seconds_without_update"] == 0.6
     assert t["chunk_without_update_median_s"] == 0.2 and t["updates_per_chunk_with_update"] == [48, 5]
+    assert t["first_chunk_s"] == [2.5, 0.2]  # each chunk of runs' first: its program's compile or load
