@@ -10,7 +10,10 @@ the two forms are compared after one update of the widest group (max |difference
 float reassociation, not bits). The cached-state refresh of one run is timed too, and the State-Net's forward
 pass of acting (every run's N observations, vmapped over the widest group's runs), each with the convolutions
 of every ``--forward-impls`` form (``TrainConfig.forward_conv_impl``), the refresh also with its next states from
-the continuing slots (``refresh_successors``; the random replay ends about 4% of its transitions).
+the continuing slots (``refresh_successors``; the random replay ends about 4% of its transitions). So is the rest of
+one run's update after its gradient steps (``Trainer.after_update``: the probe set's states under the old and the new
+parameters, their alignment, the TD probe before and after, the probe R^2), which the trainer computes per due run
+in turn, beside the refresh.
 
     python experiments/pair_forward_widths.py --widths 1,2,4,8,16 --forward-impls lax,slices --json out.json
 """
@@ -28,6 +31,7 @@ import numpy as np
 
 from rsprior_jax import config as C
 from rsprior_jax import options as O
+from rsprior_jax import priors
 from rsprior_jax.drivers.measure import device_info, note
 from rsprior_jax.networks import StateNet
 from rsprior_jax.state_learning import vmap_over_runs
@@ -91,7 +95,7 @@ def main():
     refresh, acting = {}, {}
     obs = jax.tree_util.tree_map(lambda x: x[:, :, 0], replay.data["obs"])  # [R, N, ...]: one observation per env
     for impl in impls:
-        t = make_train(base.replace(forward_conv_impl=impl).validate())
+        t = make_train(base.replace(forward_conv_impl=impl, refresh_successors=False).validate())  # the full refresh
         refresh[impl] = jax.jit(t.refresh_features).lower(*one).compile()
         succ = make_train(base.replace(forward_conv_impl=impl, refresh_successors=True).validate())
         refresh[f"{impl}_successors"] = jax.jit(succ.refresh_features).lower(*one).compile()
@@ -106,6 +110,17 @@ def main():
         out[f"refresh_one_run_{impl}"] = {"times_s": []}
         out[f"refresh_one_run_{impl}_successors"] = {"times_s": []}
         out[f"acting_forward_{impl}"] = {"times_s": [], "runs": max(widths), "envs": base.num_envs}
+    if trainers[forms[0]].after_update is not None:  # the rest of one run's update, after its gradient steps
+        t = trainers[forms[0]]
+        fractions = {k: jnp.zeros((), jnp.float32) for k in priors.FRACTIONS}
+        one_all = jax.tree_util.tree_map(lambda x: x[0], (runs.s_params, runs.q_params, runs.q_target, replay,
+                                                          runs.hypers))
+        s0, q0, qt0, rp0, h0 = one_all
+        after_args = (s0, s0, fractions, q0, qt0, rp0, h0, t.probe_arrays())
+        after = jax.jit(t.after_update).lower(*after_args).compile()
+        for _ in range(2):
+            jax.block_until_ready(after(*after_args))
+        out["after_update_one_run"] = {"times_s": []}
     order = list(programs)
     for r in range(a.repeats):
         for key in order if r % 2 == 0 else order[::-1]:
@@ -121,7 +136,12 @@ def main():
             t0 = time.perf_counter()
             jax.block_until_ready(acting[impl][0](*acting[impl][1]))
             out[f"acting_forward_{impl}"]["times_s"].append(time.perf_counter() - t0)
-    timed = [*out["programs"].values()] + [v for k, v in out.items() if k.startswith(("refresh_", "acting_"))]
+        if "after_update_one_run" in out:
+            t0 = time.perf_counter()
+            jax.block_until_ready(after(*after_args))
+            out["after_update_one_run"]["times_s"].append(time.perf_counter() - t0)
+    timed = [*out["programs"].values()] + [v for k, v in out.items()
+                                           if k.startswith(("refresh_", "acting_", "after_update_"))]
     for p in timed:
         p["median_s"] = statistics.median(p["times_s"])
     E = base.state_update_steps
@@ -147,6 +167,8 @@ def main():
         print(f"{impl}: refresh of one run {out[f'refresh_one_run_{impl}']['median_s']:.4f} s "
               f"({out[f'refresh_one_run_{impl}_successors']['median_s']:.4f} s from successors), acting's forward of "
               f"{max(widths)} runs {1e3 * out[f'acting_forward_{impl}']['median_s']:.3f} ms")
+    if "after_update_one_run" in out:
+        print(f"the rest of one run's update (after_update): {1e3 * out['after_update_one_run']['median_s']:.3f} ms")
     if "max_abs_param_diff" in out:
         print(f"params after one update, width {max(widths)}: max |diff| {out['max_abs_param_diff']:.3e}, "
               f"bit identical {out['bit_identical']}")

@@ -132,6 +132,10 @@ class Trainer:
     state_update_gates: Callable  # (hypers of one run or [R] runs) -> the gate of state_update (StateLearning.gates)
     refresh_features: Callable  # (s_params, replay) -> {"feat", "next_feat"}: one run's cached states recomputed
     probe_scores: Callable = None  # RunState [R] -> {probe_r2_*: [R]}: the probe R^2 of any representation, now
+    # (old s_params, new s_params, fractions, q_params, q_target, replay, hypers, probe) -> (params kept,
+    # {DIAGNOSTICS}): what a State-Net update of one run computes after its gradient steps, the refresh aside
+    after_update: Callable = None
+    probe_arrays: Callable = None  # () -> the probe set on the device (the chunk's bound argument)
 
 
 def make_train(config: TrainConfig) -> Trainer:
@@ -422,4 +426,6 @@ def make_train(config: TrainConfig) -> Trainer:
         state_update_gates=learning.gates,
         refresh_features=refresh_features,
         probe_scores=lambda runs: probe_scores(runs.s_params, diagnose.probe_arrays()),
+        after_update=diagnose.after_update,
+        probe_arrays=diagnose.probe_arrays,
     )
