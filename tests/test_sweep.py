@@ -30,8 +30,9 @@ GRID = "w_causality=5,15 w_repeatability=1,15"
 OUTCOME = ("success_rate", "crash_ratio", "mean_return", "return_auc", "episodes", "diverged")
 
 
-# The GPU default's State-Net updates (the tiny preset's are "map" with "patches"), for the sharded sweep.
-DEFAULT_UPDATES = ("state_update_mode=coalesce", "coalesce_group=2", "conv_impl=slices")
+# The GPU default's State-Net updates (the tiny preset's are "map" with "patches"), for the sharded sweep; its
+# 16-wide groups need 16 runs on a device, more than this has.
+DEFAULT_UPDATES = ("state_update_mode=coalesce", "coalesce_group=2", "conv_impl=slices", "refresh_successors=true")
 
 
 def _args(seeds, sets=()):
