@@ -110,17 +110,17 @@ def main():
         out[f"refresh_one_run_{impl}"] = {"times_s": []}
         out[f"refresh_one_run_{impl}_successors"] = {"times_s": []}
         out[f"acting_forward_{impl}"] = {"times_s": [], "runs": max(widths), "envs": base.num_envs}
-    if trainers[forms[0]].after_update is not None:  # the rest of one run's update, after its gradient steps
-        t = trainers[forms[0]]
-        fractions = {k: jnp.zeros((), jnp.float32) for k in priors.FRACTIONS}
-        one_all = jax.tree_util.tree_map(lambda x: x[0], (runs.s_params, runs.q_params, runs.q_target, replay,
-                                                          runs.hypers))
-        s0, q0, qt0, rp0, h0 = one_all
-        after_args = (s0, s0, fractions, q0, qt0, rp0, h0, t.probe_arrays())
-        after = jax.jit(t.after_update).lower(*after_args).compile()
-        for _ in range(2):
-            jax.block_until_ready(after(*after_args))
-        out["after_update_one_run"] = {"times_s": []}
+    # the rest of one run's update, after its gradient steps (the old and the new params the same: its cost does
+    # not depend on the values)
+    tr = trainers[forms[0]]
+    s0, rp0 = one
+    q0, qt0, h0 = jax.tree_util.tree_map(lambda x: x[0], (runs.q_params, runs.q_target, runs.hypers))
+    fractions = {k: jnp.zeros((), jnp.float32) for k in priors.FRACTIONS}
+    after_args = (s0, s0, fractions, q0, qt0, rp0, h0, tr.probe_arrays())
+    after = jax.jit(tr.after_update).lower(*after_args).compile()
+    for _ in range(2):
+        jax.block_until_ready(after(*after_args))
+    out["after_update_one_run"] = {"times_s": []}
     order = list(programs)
     for r in range(a.repeats):
         for key in order if r % 2 == 0 else order[::-1]:
@@ -136,10 +136,9 @@ def main():
             t0 = time.perf_counter()
             jax.block_until_ready(acting[impl][0](*acting[impl][1]))
             out[f"acting_forward_{impl}"]["times_s"].append(time.perf_counter() - t0)
-        if "after_update_one_run" in out:
-            t0 = time.perf_counter()
-            jax.block_until_ready(after(*after_args))
-            out["after_update_one_run"]["times_s"].append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        jax.block_until_ready(after(*after_args))
+        out["after_update_one_run"]["times_s"].append(time.perf_counter() - t0)
     timed = [*out["programs"].values()] + [v for k, v in out.items()
                                            if k.startswith(("refresh_", "acting_", "after_update_"))]
     for p in timed:
@@ -167,8 +166,7 @@ def main():
         print(f"{impl}: refresh of one run {out[f'refresh_one_run_{impl}']['median_s']:.4f} s "
               f"({out[f'refresh_one_run_{impl}_successors']['median_s']:.4f} s from successors), acting's forward of "
               f"{max(widths)} runs {1e3 * out[f'acting_forward_{impl}']['median_s']:.3f} ms")
-    if "after_update_one_run" in out:
-        print(f"the rest of one run's update (after_update): {1e3 * out['after_update_one_run']['median_s']:.3f} ms")
+    print(f"the rest of one run's update (after_update): {1e3 * out['after_update_one_run']['median_s']:.3f} ms")
     if "max_abs_param_diff" in out:
         print(f"params after one update, width {max(widths)}: max |diff| {out['max_abs_param_diff']:.3e}, "
               f"bit identical {out['bit_identical']}")
