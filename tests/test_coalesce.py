@@ -124,33 +124,34 @@ def _through_first_update(got, want):
             np.testing.assert_allclose(terms[k], terms_m[k], rtol=5e-3, atol=1e-5, err_msg=k)
 
 
+def _same_releases_through_the_first_update(coalesced, **overrides):
+    """'coalesce' with `overrides` to every run's first State-Net update, against the 3-wide release (`coalesced`):
+    the same runs update on the same lockstep steps and wait the same, and the update agrees within float
+    reassociation (``_through_first_update``) -> (trainer, its steps)."""
+    _, steps = coalesced
+    first = lambda r: int(np.asarray(r.state_updates).min()) >= 1
+    tr, other = _steps("coalesce", until=first, **overrides)
+    n = len(other)
+    assert n <= len(steps)
+    for (_, a), (_, ao) in zip(steps[:n], other):  # the same release steps and waits
+        np.testing.assert_array_equal(np.asarray(ao.state_updates), np.asarray(a.state_updates))
+        np.testing.assert_array_equal(np.asarray(ao.update_wait), np.asarray(a.update_wait))
+    _through_first_update(_at_first_update(other), _at_first_update(steps[:n]))
+    return tr, other
+
+
 def test_grouped_release_equals_the_wide_one_through_the_first_update(coalesced):
     """coalesce_group=2 (3 runs, so some release holds an odd number of runs: a padded group) updates the same runs
     on the same lockstep steps as the 3-wide release; the programs' widths differ, so the update agrees within
     float reassociation."""
-    _, steps = coalesced
-    first = lambda r: int(np.asarray(r.state_updates).min()) >= 1
-    _, grouped = _steps("coalesce", until=first, coalesce_group=2)
-    n = len(grouped)
-    assert n <= len(steps)
-    for (b, a), (bg, ag) in zip(steps[:n], grouped):  # the same release steps and waits
-        np.testing.assert_array_equal(np.asarray(ag.state_updates), np.asarray(a.state_updates))
-        np.testing.assert_array_equal(np.asarray(ag.update_wait), np.asarray(a.update_wait))
-    _through_first_update(_at_first_update(grouped), _at_first_update(steps[:n]))
+    _same_releases_through_the_first_update(coalesced, coalesce_group=2)
 
 
 def test_wide_and_narrow_groups_equal_the_wide_release_through_the_first_update(coalesced):
     """coalesce_group=1 with coalesce_wide_group=2 (3 runs: the first release, all 3 due, runs one 2-wide group and
     then one 1-wide) updates the same runs on the same lockstep steps as the 3-wide release, within float
     reassociation."""
-    _, steps = coalesced
-    first = lambda r: int(np.asarray(r.state_updates).min()) >= 1
-    _, mixed = _steps("coalesce", until=first, coalesce_group=1, coalesce_wide_group=2)
-    n = len(mixed)
-    for (b, a), (bm, am) in zip(steps[:n], mixed):
-        np.testing.assert_array_equal(np.asarray(am.state_updates), np.asarray(a.state_updates))
-        np.testing.assert_array_equal(np.asarray(am.update_wait), np.asarray(a.update_wait))
-    _through_first_update(_at_first_update(mixed), _at_first_update(steps[:n]))
+    _same_releases_through_the_first_update(coalesced, coalesce_group=1, coalesce_wide_group=2)
 
 
 def test_the_default_pair_wide_groups_and_the_refresh_from_successors_in_one_trainer(coalesced):
@@ -158,14 +159,9 @@ def test_the_default_pair_wide_groups_and_the_refresh_from_successors_in_one_tra
     neither) in one trainer, at tiny's size (coalesce_group=1, coalesce_wide_group=2, 3 runs): the same releases on
     the same lockstep steps as the 3-wide release through the first update, within float reassociation, and after
     it every run's cached states equal a fresh State-Net pass of its own replay, obs and next obs."""
-    _, steps = coalesced
-    first = lambda r: int(np.asarray(r.state_updates).min()) >= 1
-    tr, both = _steps("coalesce", until=first, coalesce_group=1, coalesce_wide_group=2, refresh_successors=True)
-    n = len(both)
-    for (b, a), (bb, ab) in zip(steps[:n], both):
-        np.testing.assert_array_equal(np.asarray(ab.state_updates), np.asarray(a.state_updates))
-        np.testing.assert_array_equal(np.asarray(ab.update_wait), np.asarray(a.update_wait))
-    _through_first_update(_at_first_update(both), _at_first_update(steps[:n]))
+    tr, both = _same_releases_through_the_first_update(
+        coalesced, coalesce_group=1, coalesce_wide_group=2, refresh_successors=True
+    )
     runs = both[-1][1]
     d, count = runs.replay.data, np.asarray(runs.replay.count)
     for r in range(RUN["num_seeds"]):
