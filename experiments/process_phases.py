@@ -1,0 +1,84 @@
+"""Where a process's wall goes outside its own work: run a module's ``__main__`` (as ``python -m MODULE ARGS``)
+under cProfile of the main thread, and time its phases from this process's start: the module's main returned, the
+interpreter's exit handlers (``atexit``) ran, and (in the parent) the process ended. Writes JSON with those stamps
+and the main thread's top functions by cumulative time (where the time before the first chunk and after the last goes).
+
+    python experiments/process_phases.py --json phases.json --top 40 -- rsprior_jax.sweep --env env1 ...
+
+The child runs the module in-process (``runpy``), so what it does is what ``python -m`` does; cProfile slows the
+Python-heavy parts (tracing) somewhat, not the device's work. Threads other than the main one are not profiled; a
+wait on one shows as the main thread's ``join`` or ``acquire``.
+"""
+import argparse
+import atexit
+import json
+import os
+import subprocess
+import sys
+import time
+
+CHILD = "RSPRIOR_PHASES_CHILD"
+
+
+def child(module, args, prof_path, stamps_path):
+    import cProfile
+    import runpy
+    t0 = float(os.environ[CHILD])
+    stamps = {"child_started_s": time.time() - t0}
+
+    def at_last():  # registered first, so it runs after every other exit handler
+        stamps["atexit_done_s"] = time.time() - t0
+        with open(stamps_path, "w") as f:
+            json.dump(stamps, f)
+
+    atexit.register(at_last)
+    sys.argv = [module, *args]
+    prof = cProfile.Profile()
+    code = 0
+    prof.enable()
+    try:
+        runpy.run_module(module, run_name="__main__", alter_sys=True)
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    finally:
+        prof.disable()
+        stamps["main_returned_s"] = time.time() - t0
+        prof.dump_stats(prof_path)
+    sys.exit(code)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--json", required=True, help="where the stamps and the top functions go")
+    p.add_argument("--top", type=int, default=40, help="functions by cumulative time to keep")
+    p.add_argument("module")
+    p.add_argument("args", nargs=argparse.REMAINDER)
+    a = p.parse_args()
+    args = a.args[1:] if a.args[:1] == ["--"] else a.args
+    prof_path, stamps_path = a.json + ".prof", a.json + ".stamps"
+    t0 = time.time()
+    env = dict(os.environ, **{CHILD: repr(t0)})
+    code = subprocess.call([sys.executable, __file__, "--child", a.module, prof_path, stamps_path, *args], env=env)
+    ended = time.time() - t0
+    with open(stamps_path) as f:
+        stamps = json.load(f)
+    import pstats
+    st = pstats.Stats(prof_path)
+    rows = sorted(st.stats.items(), key=lambda kv: -kv[1][3])[:a.top]
+    top = [{"function": f"{os.path.relpath(f) if f.startswith(os.getcwd()) else f}:{line}({name})",
+            "calls": nc, "tottime_s": round(tt, 4), "cumtime_s": round(ct, 4)}
+           for (f, line, name), (cc, nc, tt, ct, _) in rows]
+    out = {"command": ["python", "-m", a.module, *args], "exit_code": code, **stamps, "process_ended_s": ended,
+           "teardown_after_atexit_s": ended - stamps.get("atexit_done_s", ended),
+           "exit_handlers_s": stamps.get("atexit_done_s", ended) - stamps["main_returned_s"], "top": top}
+    with open(a.json, "w") as f:
+        json.dump(out, f, indent=1)
+    print(json.dumps({k: v for k, v in out.items() if k != "top"}, indent=1))
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+        child(sys.argv[2], sys.argv[5:], sys.argv[3], sys.argv[4])
+    else:
+        main()
