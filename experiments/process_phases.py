@@ -1,7 +1,8 @@
 """Where a process's wall goes outside its own work: run a module's ``__main__`` (as ``python -m MODULE ARGS``)
 under cProfile of the main thread, and time its phases from this process's start: the module's main returned, the
-interpreter's exit handlers (``atexit``) ran, and (in the parent) the process ended. Writes JSON with those stamps
-and the main thread's top functions by cumulative time (where the time before the first chunk and after the last goes).
+exit handlers (threads' joins and ``atexit``, each one the module registers timed) ran, and (in the parent) the
+process ended. Writes JSON with those stamps and the main thread's top functions by cumulative time (where the time
+before the first chunk and after the last goes), and the profile itself beside it (JSON path + ".prof").
 
     python experiments/process_phases.py --json phases.json --top 40 -- rsprior_jax.sweep --env env1 ...
 
@@ -32,6 +33,23 @@ def child(module, args, prof_path, stamps_path):
             json.dump(stamps, f)
 
     atexit.register(at_last)
+    handlers = stamps.setdefault("exit_handler_s", {})
+    register = atexit.register
+
+    def timed_register(fn, *a, **kw):  # each exit handler the module registers, timed when it runs
+        name = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}"
+
+        def timed(*a2, **kw2):
+            t = time.perf_counter()
+            try:
+                return fn(*a2, **kw2)
+            finally:
+                handlers[name] = round(handlers.get(name, 0.0) + time.perf_counter() - t, 4)
+        timed.__wrapped__ = fn
+        register(timed, *a, **kw)
+        return fn
+
+    atexit.register = timed_register
     sys.argv = [module, *args]
     prof = cProfile.Profile()
     code = 0
@@ -44,6 +62,7 @@ def child(module, args, prof_path, stamps_path):
         prof.disable()
         stamps["main_returned_s"] = time.time() - t0
         prof.dump_stats(prof_path)
+        stamps["profile_written_s"] = time.time() - t0
     sys.exit(code)
 
 
@@ -70,7 +89,7 @@ def main():
            for (f, line, name), (cc, nc, tt, ct, _) in rows]
     out = {"command": ["python", "-m", a.module, *args], "exit_code": code, **stamps, "process_ended_s": ended,
            "teardown_after_atexit_s": ended - stamps.get("atexit_done_s", ended),
-           "exit_handlers_s": stamps.get("atexit_done_s", ended) - stamps["main_returned_s"], "top": top}
+           "exit_handlers_s": stamps.get("atexit_done_s", ended) - stamps["profile_written_s"], "top": top}
     with open(a.json, "w") as f:
         json.dump(out, f, indent=1)
     print(json.dumps({k: v for k, v in out.items() if k != "top"}, indent=1))
