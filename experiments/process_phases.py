@@ -8,7 +8,8 @@ before the first chunk and after the last goes), and the profile itself beside i
 
 The child runs the module in-process (``runpy``), so what it does is what ``python -m`` does; cProfile slows the
 Python-heavy parts (tracing) somewhat, not the device's work. Threads other than the main one are not profiled; a
-wait on one shows as the main thread's ``join`` or ``acquire``.
+wait on one shows as the main thread's ``join`` or ``acquire``. A command that ends in ``rsprior_jax.__main__.finish``
+(no teardown) returns its main where that is called.
 """
 import argparse
 import atexit
@@ -52,17 +53,30 @@ def child(module, args, prof_path, stamps_path):
     atexit.register = timed_register
     sys.argv = [module, *args]
     prof = cProfile.Profile()
-    code = 0
+
+    def main_returned():
+        if "main_returned_s" not in stamps:
+            prof.disable()
+            stamps["main_returned_s"] = time.time() - t0
+            prof.dump_stats(prof_path)
+            stamps["profile_written_s"] = time.time() - t0
+
     prof.enable()
+    import rsprior_jax.__main__ as cli  # its finish(), which ends the process without the teardown: its start is
+    real_finish = cli.finish            # where the main returned
+
+    def finish(code):
+        main_returned()
+        real_finish(code)
+
+    cli.finish = finish
+    code = 0
     try:
         runpy.run_module(module, run_name="__main__", alter_sys=True)
     except SystemExit as e:
         code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
     finally:
-        prof.disable()
-        stamps["main_returned_s"] = time.time() - t0
-        prof.dump_stats(prof_path)
-        stamps["profile_written_s"] = time.time() - t0
+        main_returned()
     sys.exit(code)
 
 

@@ -118,5 +118,29 @@ def interrupted():
     os._exit(130)
 
 
+def finish(code) -> None:
+    """Exit with `code` (``sys.exit``'s meaning of it) as the interpreter would, less its teardown.
+
+    First what the interpreter's exit does, in its order and by its own functions: the threads that are not daemons
+    are joined once the thread pools are told to stop (``threading._shutdown``: a compile ahead that is still writing
+    the compile cache ends its write), then the exit handlers run (logging's, ``jax.distributed``'s, ...); the streams
+    are flushed. Then ``os._exit`` skips freeing the process's objects and the device client one by one, which took
+    about 0.7 s of a tiny sweep's process on a CPU (BENCHMARKS.md, the section on the process's end).
+    """
+    import atexit
+    import threading
+
+    status = 0 if code is None else code if isinstance(code, int) else 1
+    if not isinstance(code, (int, type(None))):
+        print(code, file=sys.stderr)
+    try:
+        threading._shutdown()
+        atexit._run_exitfuncs()
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    finish(main())

@@ -58,3 +58,35 @@ def test_malformed_arena_on_the_cli(tmp_path):
     r = _cli("train", "--env", str(bad), "--preset", "tiny", cwd=tmp_path, timeout=120)
     assert r.returncode == 2 and str(bad) in r.stderr and "Traceback" not in r.stderr
     assert os.listdir(tmp_path) == ["broken.xml"]
+
+
+_FINISH = r'''
+import atexit, sys, threading, time
+from rsprior_jax.__main__ import finish
+out = sys.argv[1]
+atexit.register(lambda: open(out + ".atexit", "w").write("ran"))
+def late():
+    time.sleep(0.3)
+    open(out + ".thread", "w").write("ran")
+threading.Thread(target=late).start()  # not a daemon: the interpreter would join it, and so does finish
+from concurrent.futures import ThreadPoolExecutor
+pool = ThreadPoolExecutor(2)
+pool.submit(lambda: None).result()  # an idle worker, which ends only when the pools are told to stop
+print("unterminated line", end="")
+sys.stderr.write("to stderr")
+finish({code})
+'''
+
+
+@pytest.mark.parametrize("code, status", [(0, 0), (None, 0), (3, 3), ("a message", 1)])
+def test_finish_ends_the_process_as_the_interpreter_would(tmp_path, code, status):
+    """``finish`` (the commands' end, without the interpreter's teardown) keeps what the interpreter's exit does: the
+    threads that are not daemons are joined (an idle pool's workers told to stop, not waited on forever), the exit
+    handlers run, buffered output is flushed, and the status is ``sys.exit``'s for the same value."""
+    mark = str(tmp_path / "mark")
+    r = subprocess.run([sys.executable, "-c", _FINISH.format(code=repr(code)), mark], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == status
+    assert r.stdout == "unterminated line"
+    assert r.stderr.startswith("to stderr") and (code != "a message" or r.stderr.endswith("a message\n"))
+    assert open(mark + ".thread").read() == "ran" and open(mark + ".atexit").read() == "ran"
