@@ -1,14 +1,16 @@
 """Where a process's wall goes outside its own work: run a module's ``__main__`` (as ``python -m MODULE ARGS``)
 under cProfile of the main thread, and time its phases from this process's start: the module's main returned, the
 exit handlers (threads' joins and ``atexit``, each one the module registers timed) ran, and (in the parent) the
-process ended. Writes JSON with those stamps and the main thread's top functions by cumulative time (where the time
-before the first chunk and after the last goes), and the profile itself beside it (JSON path + ".prof").
+process ended; each line of its output is stamped too. Writes JSON with those stamps and the main thread's top
+functions by cumulative time (where the time before the first chunk and after the last goes), and the profile
+itself beside it (JSON path + ".prof").
 
     python experiments/process_phases.py --json phases.json --top 40 -- rsprior_jax.sweep --env env1 ...
 
 The child runs the module in-process (``runpy``), so what it does is what ``python -m`` does; cProfile slows the
-Python-heavy parts (tracing) somewhat, not the device's work. Threads other than the main one are not profiled; a
-wait on one shows as the main thread's ``join`` or ``acquire``. A command that ends in ``rsprior_jax.__main__.finish``
+Python-heavy parts (tracing) somewhat, not the device's work. Every other thread the module starts has a profile of
+its own (JSON path + ".prof." + the thread's name) and its start and end stamped; a wait on one shows in the main
+thread's profile as its ``join`` or ``acquire``. A command that ends in ``rsprior_jax.__main__.finish``
 (no teardown) returns its main where that is called.
 """
 import argparse
@@ -61,6 +63,23 @@ def child(module, args, prof_path, stamps_path):
             prof.dump_stats(prof_path)
             stamps["profile_written_s"] = time.time() - t0
 
+    import threading
+    run = threading.Thread.run
+
+    def profiled_run(self):  # every other thread under a profile of its own, written when it ends
+        t_start = time.time() - t0
+        own = cProfile.Profile()
+        own.enable()
+        try:
+            run(self)
+        finally:
+            own.disable()
+            name = "".join(c if c.isalnum() or c in "-_" else "_" for c in self.name)
+            own.dump_stats(f"{prof_path}.{name}")
+            threads.append({"name": self.name, "started_s": t_start, "ended_s": time.time() - t0})
+
+    threads = stamps.setdefault("threads", [])
+    threading.Thread.run = profiled_run
     prof.enable()
     import rsprior_jax.__main__ as cli  # its finish(), which ends the process without the teardown: its start is
     real_finish = cli.finish            # where the main returned
@@ -91,7 +110,15 @@ def main():
     prof_path, stamps_path = a.json + ".prof", a.json + ".stamps"
     t0 = time.time()
     env = dict(os.environ, **{CHILD: repr(t0)})
-    code = subprocess.call([sys.executable, __file__, "--child", a.module, prof_path, stamps_path, *args], env=env)
+    child_proc = subprocess.Popen([sys.executable, __file__, "--child", a.module, prof_path, stamps_path, *args],
+                                  env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    lines = []  # the child's output lines, each with its time since the start
+    for raw in child_proc.stdout:
+        for part in raw.decode(errors="replace").replace("\r", "\n").splitlines():
+            if part.strip():
+                lines.append([round(time.time() - t0, 3), part])
+                print(f"{lines[-1][0]:9.3f} {part}", flush=True)
+    code = child_proc.wait()
     ended = time.time() - t0
     with open(stamps_path) as f:
         stamps = json.load(f)
@@ -103,10 +130,11 @@ def main():
            for (f, line, name), (cc, nc, tt, ct, _) in rows]
     out = {"command": ["python", "-m", a.module, *args], "exit_code": code, **stamps, "process_ended_s": ended,
            "teardown_after_atexit_s": ended - stamps.get("atexit_done_s", ended),
-           "exit_handlers_s": stamps.get("atexit_done_s", ended) - stamps["profile_written_s"], "top": top}
+           "exit_handlers_s": stamps.get("atexit_done_s", ended) - stamps["profile_written_s"], "lines": lines[:500],
+           "top": top}
     with open(a.json, "w") as f:
         json.dump(out, f, indent=1)
-    print(json.dumps({k: v for k, v in out.items() if k != "top"}, indent=1))
+    print(json.dumps({k: v for k, v in out.items() if k not in ("top", "lines")}, indent=1))
     sys.exit(code)
 
 
