@@ -76,7 +76,7 @@ def make_update_diagnostics(
 
     def probe_arrays():
         if not device_cache:
-            device_cache.update(jax.tree_util.tree_map(jnp.asarray, probe_set()))
+            device_cache.update(jax.device_put(probe_set()))  # moved as they are: no program compiled for it
         return device_cache
 
     def probe_bound():

@@ -117,11 +117,11 @@ class NavEnv:
         self.config = config
         self.physics = PlanarBase(spec, config.substeps, config.physics)
         self.scene = sensors.RayScene(spec, config.raycast)
-        self._beams = jnp.asarray(sensors.lidar_directions(config.n_beams))
-        self._pixels = jnp.asarray(
-            sensors.camera_directions(config.camera_width, config.camera_height, config.camera_fov)
-        )
-        self._targets = jnp.asarray(spec.targets)
+        # host arrays moved as they are (``device_put``): ``jnp.asarray`` would compile a program for each
+        self._beams = jax.device_put(np.asarray(sensors.lidar_directions(config.n_beams), np.float32))
+        self._pixels = jax.device_put(np.asarray(
+            sensors.camera_directions(config.camera_width, config.camera_height, config.camera_fov), np.float32))
+        self._targets = jax.device_put(np.asarray(spec.targets, np.float32))
 
     @property
     def num_actions(self) -> int:

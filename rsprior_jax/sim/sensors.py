@@ -33,6 +33,12 @@ def _rot_z(yaw):
     return jnp.stack([jnp.stack([c, -s, zero]), jnp.stack([s, c, zero]), jnp.stack([zero, zero, one])])
 
 
+def _on_device(x, dtype):
+    """Host array `x` as `dtype` on the device: cast on the host and moved as it is, where ``jnp.asarray(x, dtype)``
+    would compile a program for the cast (one per dtype and shape, before the first chunk)."""
+    return jax.device_put(np.asarray(x, dtype))
+
+
 class RayScene:
     """Static arena data for casting rays, with per-geom shading tables.
 
@@ -62,11 +68,11 @@ class RayScene:
                 self._camera = boxcast.GeomCaster(model, data, spec.visible_groups, spec.robot_body)
             except ValueError as e:
                 raise ValueError(f"arena {spec.path!r}: {e}") from None
-        self.geom_rgb = jnp.asarray(np.concatenate([spec.geom_rgb, [BACKGROUND_RGB]]), jnp.float32)
-        self.geom_type = jnp.asarray(np.concatenate([model.geom_type, [-1]]), jnp.int32)
-        self.geom_pos = jnp.asarray(np.concatenate([data.geom_xpos, [[0, 0, 0]]]), jnp.float32)
-        self.geom_mat = jnp.asarray(np.concatenate([data.geom_xmat.reshape(-1, 3, 3), [np.eye(3)]]), jnp.float32)
-        self.geom_size = jnp.asarray(np.concatenate([model.geom_size, [[1, 1, 1]]]), jnp.float32)
+        self.geom_rgb = _on_device(np.concatenate([spec.geom_rgb, [BACKGROUND_RGB]]), np.float32)
+        self.geom_type = _on_device(np.concatenate([model.geom_type, [-1]]), np.int32)
+        self.geom_pos = _on_device(np.concatenate([data.geom_xpos, [[0, 0, 0]]]), np.float32)
+        self.geom_mat = _on_device(np.concatenate([data.geom_xmat.reshape(-1, 3, 3), [np.eye(3)]]), np.float32)
+        self.geom_size = _on_device(np.concatenate([model.geom_size, [[1, 1, 1]]]), np.float32)
         self.light_pos = jnp.asarray(spec.light_pos, jnp.float32)
 
     def cast(self, origin, dirs, groups):
