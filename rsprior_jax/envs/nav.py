@@ -16,7 +16,7 @@ import numpy as np
 from flax import struct
 
 from rsprior_jax.envs.rewards import REWARD_KINDS, shaped_reward
-from rsprior_jax.sim import robot, sensors
+from rsprior_jax.sim import on_device, robot, sensors
 from rsprior_jax.sim.arena import ArenaSpec
 from rsprior_jax.sim.physics import BACKENDS, PlanarBase
 
@@ -117,11 +117,10 @@ class NavEnv:
         self.config = config
         self.physics = PlanarBase(spec, config.substeps, config.physics)
         self.scene = sensors.RayScene(spec, config.raycast)
-        # host arrays moved as they are (``device_put``): ``jnp.asarray`` would compile a program for each
-        self._beams = jax.device_put(np.asarray(sensors.lidar_directions(config.n_beams), np.float32))
-        self._pixels = jax.device_put(np.asarray(
-            sensors.camera_directions(config.camera_width, config.camera_height, config.camera_fov), np.float32))
-        self._targets = jax.device_put(np.asarray(spec.targets, np.float32))
+        self._beams = on_device(sensors.lidar_directions(config.n_beams), np.float32)
+        self._pixels = on_device(
+            sensors.camera_directions(config.camera_width, config.camera_height, config.camera_fov), np.float32)
+        self._targets = on_device(spec.targets, np.float32)
 
     @property
     def num_actions(self) -> int:

@@ -29,6 +29,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from rsprior_jax.sim import on_device
+
 MINVAL = mujoco.mjMINVAL
 PLANE, SPHERE, BOX = (
     int(mujoco.mjtGeom.mjGEOM_PLANE),
@@ -95,7 +97,7 @@ class GeomCaster:
                 mat = f32(data.geom_xmat[g].reshape(-1, 3, 3))
                 aligned = bool(np.all(mat == np.eye(3, dtype=np.float32)))
                 self._parts.append((t, f32(data.geom_xpos[g]), None if aligned else mat, f32(model.geom_size[g])))
-        self.geom_ids = jax.device_put(np.asarray(ids if ids.size else np.zeros(1), np.int32))
+        self.geom_ids = on_device(ids if ids.size else np.zeros(1), np.int32)
 
     def cast(self, origin, dirs):
         """origin [3], dirs [R, 3] unit -> (dist [R] float32, geom [R] int32); no hit: (-1, -1)."""

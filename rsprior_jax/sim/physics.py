@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from rsprior_jax.sim import on_device
 from rsprior_jax.sim.arena import ArenaSpec
 
 BACKENDS = ("mjx", "kinematic")
@@ -39,8 +40,8 @@ class PlanarBase:
         self.substeps = int(substeps)
         self.timestep = float(model.opt.timestep)
         self.control_period = self.timestep * self.substeps
-        self.ctrl_low = jax.device_put(np.asarray(model.actuator_ctrlrange[:, 0], np.float32))
-        self.ctrl_high = jax.device_put(np.asarray(model.actuator_ctrlrange[:, 1], np.float32))
+        self.ctrl_low = on_device(model.actuator_ctrlrange[:, 0], np.float32)
+        self.ctrl_high = on_device(model.actuator_ctrlrange[:, 1], np.float32)
         if backend == "mjx":
             from mujoco import mjx  # imported here, as in ``sensors.RayScene``: the default backend never calls it
 
@@ -68,7 +69,7 @@ class PlanarBase:
             diag = np.diag(mass) + model.dof_armature
             h = self.timestep
             # implicitfast velocity update: (M + h*kv) dv = h*kv*(u - v)
-            self.gain = jax.device_put(np.asarray(h * kv / (diag + h * kv), np.float32))
+            self.gain = on_device(h * kv / (diag + h * kv), np.float32)
 
     def _ctrl(self, qpos, v, w):
         yaw = qpos[2]

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from rsprior_jax.sim import boxcast
+from rsprior_jax.sim import boxcast, on_device
 from rsprior_jax.sim.arena import ArenaSpec
 
 LIDAR_MIN_RANGE = 0.12  # m
@@ -31,12 +31,6 @@ def _rot_z(yaw):
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     zero, one = jnp.zeros_like(c), jnp.ones_like(c)
     return jnp.stack([jnp.stack([c, -s, zero]), jnp.stack([s, c, zero]), jnp.stack([zero, zero, one])])
-
-
-def _on_device(x, dtype):
-    """Host array `x` as `dtype` on the device: cast on the host and moved as it is, where ``jnp.asarray(x, dtype)``
-    would compile a program for the cast (one per dtype and shape, before the first chunk)."""
-    return jax.device_put(np.asarray(x, dtype))
 
 
 class RayScene:
@@ -68,11 +62,11 @@ class RayScene:
                 self._camera = boxcast.GeomCaster(model, data, spec.visible_groups, spec.robot_body)
             except ValueError as e:
                 raise ValueError(f"arena {spec.path!r}: {e}") from None
-        self.geom_rgb = _on_device(np.concatenate([spec.geom_rgb, [BACKGROUND_RGB]]), np.float32)
-        self.geom_type = _on_device(np.concatenate([model.geom_type, [-1]]), np.int32)
-        self.geom_pos = _on_device(np.concatenate([data.geom_xpos, [[0, 0, 0]]]), np.float32)
-        self.geom_mat = _on_device(np.concatenate([data.geom_xmat.reshape(-1, 3, 3), [np.eye(3)]]), np.float32)
-        self.geom_size = _on_device(np.concatenate([model.geom_size, [[1, 1, 1]]]), np.float32)
+        self.geom_rgb = on_device(np.concatenate([spec.geom_rgb, [BACKGROUND_RGB]]), np.float32)
+        self.geom_type = on_device(np.concatenate([model.geom_type, [-1]]), np.int32)
+        self.geom_pos = on_device(np.concatenate([data.geom_xpos, [[0, 0, 0]]]), np.float32)
+        self.geom_mat = on_device(np.concatenate([data.geom_xmat.reshape(-1, 3, 3), [np.eye(3)]]), np.float32)
+        self.geom_size = on_device(np.concatenate([model.geom_size, [[1, 1, 1]]]), np.float32)
         self.light_pos = jnp.asarray(spec.light_pos, jnp.float32)
 
     def cast(self, origin, dirs, groups):
