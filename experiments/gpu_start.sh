@@ -5,7 +5,8 @@ gpu_start() {
   DEST=${OUT:-results/gpu}
   OUT=$(mktemp -d)/$1
   mkdir -p "$OUT" "$DEST"
-  trap "tar czf '$DEST/$1.tgz' --exclude='*/inflight' -C '$(dirname "$OUT")' '$1'" EXIT
+  ARCHIVE="tar czf '$DEST/$1.tgz' --exclude='*/inflight' -C '$(dirname "$OUT")' '$1'"
+  trap "$ARCHIVE" EXIT  # and `eval "$ARCHIVE"` between steps, so a call stopped at its limit keeps what was done
   export RSPRIOR_JAX_CACHE=${RSPRIOR_JAX_CACHE:-/tmp/rsprior_xla}
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
   python -c "import rliable" 2>/dev/null || echo "gpu_start: no rliable here, so closing summaries and the" \

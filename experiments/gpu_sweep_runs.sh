@@ -33,4 +33,5 @@ for pair in ${RUNS:-before=. after=.}; do
   tail -n 2 "$OUT/$label.log"
   cp "/tmp/sweep_$label/results.csv" "$OUT/$label.csv" 2>/dev/null
   cp -r "/tmp/sweep_$label/timeline" "$OUT/${label}_timeline" 2>/dev/null
+  eval "$ARCHIVE"
 done
