@@ -7,7 +7,7 @@
 # empty folder, so the first process compiles cold); TAG: the archive's name (default sweeps); ARGS_<LABEL>: more
 # sweep arguments of the processes of that label alone (e.g. ARGS_w150="--set coalesce_wait_steps=150"); ENV_<LABEL>:
 # environment assignments for those processes alone (e.g. ENV_e1="CUDA_MODULE_LOADING=EAGER"). Each
-# process's log, results.csv and timeline/ (as LABEL_timeline) are archived as $OUT/$TAG.tgz.
+# process's log, results.csv and timeline/ (as LABEL_timeline) are archived as $OUT/$TAG.tgz after every process.
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 repo=$(dirname "$here")
