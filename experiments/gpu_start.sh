@@ -1,6 +1,6 @@
-# Sourced by the GPU scripts: `gpu_start TAG` makes $OUT a fresh folder whose files are
-# archived as $DEST/TAG.tgz on exit and wherever a script runs `eval "$ARCHIVE"` (the device returns few files per call; DEST is the
-# caller's $OUT, default results/gpu), turns on the XLA cache and names the GPU.
+# Sourced by the GPU scripts: `gpu_start TAG` makes $OUT a fresh folder whose files are archived as $DEST/TAG.tgz
+# on exit and wherever a script runs `eval "$ARCHIVE"` (the device returns few files per call; DEST is the caller's
+# $OUT, default results/gpu), turns on the XLA cache and names the GPU.
 gpu_start() {
   DEST=${OUT:-results/gpu}
   OUT=$(mktemp -d)/$1

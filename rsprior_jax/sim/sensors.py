@@ -67,7 +67,7 @@ class RayScene:
         self.geom_pos = on_device(np.concatenate([data.geom_xpos, [[0, 0, 0]]]), np.float32)
         self.geom_mat = on_device(np.concatenate([data.geom_xmat.reshape(-1, 3, 3), [np.eye(3)]]), np.float32)
         self.geom_size = on_device(np.concatenate([model.geom_size, [[1, 1, 1]]]), np.float32)
-        self.light_pos = jnp.asarray(spec.light_pos, jnp.float32)
+        self.light_pos = on_device(spec.light_pos, np.float32)
 
     def cast(self, origin, dirs, groups):
         """``mjx.ray`` (``raycast="mjx"``): origin [3], dirs [R, 3] unit -> (dist [R], geom [R]); no hit: (-1, -1)."""
