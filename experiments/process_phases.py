@@ -8,9 +8,10 @@ itself beside it (JSON path + ".prof").
     python experiments/process_phases.py --json phases.json --top 40 -- rsprior_jax.sweep --env env1 ...
 
 The child runs the module in-process (``runpy``), so what it does is what ``python -m`` does; cProfile slows the
-Python-heavy parts (tracing) somewhat, not the device's work. Every other thread the module starts has a profile of
-its own (JSON path + ".prof." + the thread's name) and its start and end stamped; a wait on one shows in the main
-thread's profile as its ``join`` or ``acquire``. A command that ends in ``rsprior_jax.__main__.finish``
+Python-heavy parts (tracing) somewhat, not the device's work. Every other thread the module starts has its start and
+end stamped and, on Python 3.11, a profile of its own (JSON path + ".prof." + the thread's name; from 3.12 cProfile
+allows one profile at a time, the main thread's); a wait on one shows in the main thread's profile as its ``join``
+or ``acquire``. A command that ends in ``rsprior_jax.__main__.finish``
 (no teardown) returns its main where that is called.
 """
 import argparse
@@ -69,14 +70,19 @@ def child(module, args, prof_path, stamps_path):
     def profiled_run(self):  # every other thread under a profile of its own, written when it ends
         t_start = time.time() - t0
         own = cProfile.Profile()
-        own.enable()
+        try:
+            own.enable()
+        except ValueError:  # Python 3.12+: one cProfile at a time (sys.monitoring), the main thread's; stamps only
+            own = None
         try:
             run(self)
         finally:
-            own.disable()
-            name = "".join(c if c.isalnum() or c in "-_" else "_" for c in self.name)
-            own.dump_stats(f"{prof_path}.{name}")
-            threads.append({"name": self.name, "started_s": t_start, "ended_s": time.time() - t0})
+            if own is not None:
+                own.disable()
+                name = "".join(c if c.isalnum() or c in "-_" else "_" for c in self.name)
+                own.dump_stats(f"{prof_path}.{name}")
+            threads.append({"name": self.name, "started_s": t_start, "ended_s": time.time() - t0,
+                            "profiled": own is not None})
 
     threads = stamps.setdefault("threads", [])
     threading.Thread.run = profiled_run
