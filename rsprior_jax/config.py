@@ -13,7 +13,7 @@ import dataclasses
 import math
 from typing import Any
 
-import jax.numpy as jnp
+import numpy as np
 
 from rsprior_jax.networks import CONV_IMPLS, FUSIONS, MODALITIES
 from rsprior_jax.priors import DEFAULT_WEIGHTS, KINDS
@@ -259,7 +259,8 @@ _HYPER_RULES = {
 
 
 def hypers(**overrides) -> dict[str, Any]:
-    """Dynamic hyperparameters as a dict of float32 scalars; raises on unknown/bad values."""
+    """Dynamic hyperparameters as a dict of float32 scalars (NumPy's: host values, so that checking or building them
+    compiles and places nothing on a device); raises on unknown/bad values."""
     unknown = sorted(set(overrides) - set(DEFAULT_HYPERS))
     if unknown:
         raise ValueError(f"unknown hyperparameter(s) {', '.join(unknown)}; allowed: {', '.join(DEFAULT_HYPERS)}.")
@@ -273,7 +274,7 @@ def hypers(**overrides) -> dict[str, Any]:
             raise ValueError(f"hyperparameter {k}={v!r} is invalid; it must be a finite number >= 0.")
         if k in _HYPER_RULES and not _HYPER_RULES[k][1](v):
             raise ValueError(f"hyperparameter {k}={v!r} is invalid; {_HYPER_RULES[k][0]}.")
-    return {k: jnp.float32(v) for k, v in h.items()}
+    return {k: np.float32(v) for k, v in h.items()}
 
 
 # Config fields whose default changed: the value a stored config (run folder, sweep manifest, policy file) that

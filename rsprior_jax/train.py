@@ -59,6 +59,7 @@ from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
@@ -105,11 +106,25 @@ class RunState:
     update_wait: jax.Array
 
 
+def host_keys(make_keys: Callable[[], jax.Array]) -> np.ndarray:
+    """``make_keys()`` computed on the CPU device, as a host array. A process's keys are a few small integer
+    programs; on a GPU each is a compile through LLVM and ptxas before the first chunk, on the CPU one of
+    milliseconds. Threefry is integer arithmetic, so the keys are the same bits on every backend. Where JAX has no CPU
+    backend (``JAX_PLATFORMS`` without it) they are made on the default device."""
+    try:
+        cpu = jax.devices("cpu")[0]
+    except RuntimeError:
+        cpu = None
+    with jax.default_device(cpu):
+        return np.asarray(make_keys())
+
+
 def init_args(config: TrainConfig, hypers: dict, seed: int) -> tuple:
-    """``Trainer.init``'s arguments: one key per run from ``seed``, the hyperparameters broadcast to the runs."""
+    """``Trainer.init``'s arguments, host arrays: one key per run from ``seed``
+    (``split(PRNGKey(seed), num_seeds)``, ``host_keys``), the hyperparameters broadcast to the runs as float32."""
     R = config.num_seeds
-    keys = jax.random.split(jax.random.PRNGKey(seed), R)
-    return keys, {k: jnp.broadcast_to(jnp.float32(v), (R,)) for k, v in hypers.items()}
+    keys = host_keys(lambda: jax.random.split(jax.random.PRNGKey(seed), R))
+    return keys, {k: np.array(np.broadcast_to(np.asarray(v, np.float32), (R,))) for k, v in hypers.items()}
 
 
 def _adam(learning_rate):

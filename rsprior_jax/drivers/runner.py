@@ -24,7 +24,7 @@ from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import check_fits
 from rsprior_jax.rundir import LOSS_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, TrainingError, atomic_write, csv_text
 from rsprior_jax.schedule import chunk_limit
-from rsprior_jax.train import DIAGNOSTICS, PRIOR_TERMS, init_args, make_train
+from rsprior_jax.train import DIAGNOSTICS, PRIOR_TERMS, host_keys, init_args, make_train
 
 __all__ = ["train", "TrainingError", "METRIC_COLUMNS", "TIMING_COLUMNS"]
 
@@ -60,7 +60,7 @@ def _all_finite(q_params, s_params):
 
 
 def _eval_key(seed):
-    return jax.random.PRNGKey(seed + 1)
+    return host_keys(lambda: jax.random.PRNGKey(seed + 1))
 
 
 def _check_finite(chunk, m, runs):

@@ -75,7 +75,7 @@ from rsprior_jax.drivers.sweep_grid import grid_points, parse_grid, parse_points
 from rsprior_jax.drivers.sweep_report import run_results, write_report
 from rsprior_jax.rundir import RunFolderError, TrainingError, atomic_write, restore_checkpoint
 from rsprior_jax.schedule import chunk_limit
-from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, make_train
+from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, host_keys, make_train
 
 
 @dataclasses.dataclass
@@ -121,9 +121,12 @@ class Sweep:
         return out
 
     def init_args(self, members: list[int]) -> tuple:
-        """``Trainer.init``'s arguments for runs `members` (host arrays): run r's key depends on its seed only."""
-        keys = np.stack([np.asarray(jax.random.fold_in(jax.random.PRNGKey(self.base_seed), r % self.seeds))
-                         for r in members])
+        """``Trainer.init``'s arguments for runs `members` (host arrays): run r's key depends on its seed only
+        (``fold_in(PRNGKey(base_seed), seed)``, each seed's made once, on the CPU: ``train.host_keys``)."""
+        seeds = sorted({r % self.seeds for r in members})
+        base = self.base_seed
+        by_seed = dict(zip(seeds, host_keys(lambda: [jax.random.fold_in(jax.random.PRNGKey(base), s) for s in seeds])))
+        keys = np.stack([by_seed[r % self.seeds] for r in members])
         hyp = {k: np.array([self.run_hypers(r)[k] for r in members], np.float32) for k in C.DEFAULT_HYPERS}
         return keys, hyp
 
