@@ -13,7 +13,12 @@ from rsprior_jax.train import host_keys
 
 same = []
 for s in range(10):
-    for name, make in (("split", lambda: jax.random.split(jax.random.PRNGKey(s), 10)),
-                       ("fold_in", lambda: jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), i) for i in range(10)]))):
+    def split(s=s):
+        return jax.random.split(jax.random.PRNGKey(s), 10)
+
+    def folded(s=s):
+        return jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), i) for i in range(10)])
+
+    for make in (split, folded):
         same.append(bool(np.array_equal(np.asarray(make()), host_keys(make))))
 print(json.dumps({"default_device": str(jax.devices()[0]), "checks": len(same), "all_same": all(same)}))
