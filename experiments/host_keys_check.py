@@ -1,4 +1,4 @@
-"""Whether ``train.host_keys`` (keys made on the CPU device) gives the default device's keys, bit for bit: the splits
+"""Whether ``keys.host_keys`` (keys made on the CPU device) gives the default device's keys, bit for bit: the splits
 of ``PRNGKey(s)`` into 10 and the fold-ins of ``PRNGKey(s)`` with 0-9, seeds 0-9; prints one JSON line.
 
     python experiments/host_keys_check.py
@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rsprior_jax.train import host_keys
+from rsprior_jax.keys import host_keys
 
 same = []
 for s in range(10):

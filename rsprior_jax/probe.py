@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rsprior_jax import exports
+from rsprior_jax.keys import host_keys
 
 # Ground truth of each probe observation, the columns of ``truth``.
 TARGETS = ("x", "y", "cos", "sin", "distance", "heading")
@@ -44,14 +45,15 @@ def probe_dataset(env, n: int = 1024, key=None) -> dict:
     """
     # The set is a constant, never a traced value: first asked for inside a trace, it is evaluated now, op by op
     # (``ensure_compile_time_eval``, ~100 small compiles); outside one, as one jitted program.
+    # The default key is made on the host (``host_keys``), and whether this is a trace is asked only when the set is
+    # explored: a warm start, which reads the set from disk, runs no program on the device for either.
     with jax.ensure_compile_time_eval():
-        key = jax.random.PRNGKey(PROBE_SEED) if key is None else key
+        key = host_keys(lambda: jax.random.PRNGKey(PROBE_SEED)) if key is None else key
         raw = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
         cache_key = (env.name, env.config, np.asarray(env.spec.targets).tobytes(), int(n), np.asarray(raw).tobytes())
     if cache_key not in _CACHE:
-        in_trace = isinstance(jnp.zeros(()) + 0, jax.core.Tracer)
-
         def explored():
+            in_trace = isinstance(jnp.zeros(()) + 0, jax.core.Tracer)
             with jax.ensure_compile_time_eval() if in_trace else contextlib.nullcontext():
                 return _explore(env, int(n), key)
 

@@ -67,6 +67,7 @@ from rsprior_jax import acting, buffer, ddqn, state_learning
 from rsprior_jax.bound_jit import BoundJit
 from rsprior_jax.config import STATE_UPDATED, TrainConfig
 from rsprior_jax.envs import EnvState, NavEnv, make
+from rsprior_jax.keys import host_keys
 from rsprior_jax.networks import Decoder, QNet, StateNet, pose_features
 from rsprior_jax.q_learning import make_q_learning
 from rsprior_jax.sim.sensors import LIDAR_MAX_RANGE
@@ -104,19 +105,6 @@ class RunState:
     # [] int32 "coalesce" mode: lockstep steps this run has waited for its pending State-Net update (0 on the
     # step it fell due); -1: none pending (always -1 in the other modes)
     update_wait: jax.Array
-
-
-def host_keys(make_keys: Callable[[], jax.Array]) -> np.ndarray:
-    """``make_keys()`` computed on the CPU device, as a host array. A process's keys are a few small integer
-    programs; on a GPU each is a compile through LLVM and ptxas before the first chunk, on the CPU one of
-    milliseconds. Threefry is integer arithmetic, so the keys are the same bits on every backend. Where JAX has no CPU
-    backend (``JAX_PLATFORMS`` without it) they are made on the default device."""
-    try:
-        cpu = jax.devices("cpu")[0]
-    except RuntimeError:
-        cpu = None
-    with jax.default_device(cpu):
-        return np.asarray(make_keys())
 
 
 def init_args(config: TrainConfig, hypers: dict, seed: int) -> tuple:

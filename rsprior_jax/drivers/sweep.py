@@ -75,7 +75,8 @@ from rsprior_jax.drivers.sweep_grid import grid_points, parse_grid, parse_points
 from rsprior_jax.drivers.sweep_report import run_results, write_report
 from rsprior_jax.rundir import RunFolderError, TrainingError, atomic_write, restore_checkpoint
 from rsprior_jax.schedule import chunk_limit
-from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, host_keys, make_train
+from rsprior_jax.keys import host_keys
+from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, make_train
 
 
 @dataclasses.dataclass
@@ -122,7 +123,7 @@ class Sweep:
 
     def init_args(self, members: list[int]) -> tuple:
         """``Trainer.init``'s arguments for runs `members` (host arrays): run r's key depends on its seed only
-        (``fold_in(PRNGKey(base_seed), seed)``, each seed's made once, on the CPU: ``train.host_keys``)."""
+        (``fold_in(PRNGKey(base_seed), seed)``, each seed's made once, on the CPU: ``keys.host_keys``)."""
         seeds = sorted({r % self.seeds for r in members})
         base = self.base_seed
         by_seed = dict(zip(seeds, host_keys(lambda: [jax.random.fold_in(jax.random.PRNGKey(base), s) for s in seeds])))
