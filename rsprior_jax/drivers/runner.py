@@ -22,9 +22,9 @@ from rsprior_jax.drivers import plots
 from rsprior_jax.drivers.ahead import compile_ahead, runs_shapes
 from rsprior_jax.drivers.loop import StopSignals, budget_reached, run_chunks
 from rsprior_jax.drivers.memory import check_fits
+from rsprior_jax.keys import host_keys
 from rsprior_jax.rundir import LOSS_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, TrainingError, atomic_write, csv_text
 from rsprior_jax.schedule import chunk_limit
-from rsprior_jax.keys import host_keys
 from rsprior_jax.train import DIAGNOSTICS, PRIOR_TERMS, init_args, make_train
 
 __all__ = ["train", "TrainingError", "METRIC_COLUMNS", "TIMING_COLUMNS"]

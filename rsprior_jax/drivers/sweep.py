@@ -73,9 +73,9 @@ from rsprior_jax.drivers.measure import run_budget_env_steps
 from rsprior_jax.drivers.memory import auto_chunk_size, one_run, tree_bytes
 from rsprior_jax.drivers.sweep_grid import grid_points, parse_grid, parse_points, point_label
 from rsprior_jax.drivers.sweep_report import run_results, write_report
+from rsprior_jax.keys import host_keys
 from rsprior_jax.rundir import RunFolderError, TrainingError, atomic_write, restore_checkpoint
 from rsprior_jax.schedule import chunk_limit
-from rsprior_jax.keys import host_keys
 from rsprior_jax.train import DIAGNOSTICS, LOG_FIELDS, make_train
 
 
