@@ -97,7 +97,10 @@ def child(module, args, prof_path, stamps_path):
     cli.finish = finish
     code = 0
     try:
-        runpy.run_module(module, run_name="__main__", alter_sys=True)
+        if module in ("rsprior_jax", "rsprior_jax.__main__"):  # runpy would run a second copy of the module whose
+            finish(cli.main(args))                          # finish is not the one timed here
+        else:
+            runpy.run_module(module, run_name="__main__", alter_sys=True)
     except SystemExit as e:
         code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
     finally:
