@@ -106,7 +106,7 @@ def test_dark_window_darkens_exactly_the_chosen_steps(tiny_run):
 
 
 def test_cli_writes_the_analysis_folder(tiny_run):
-    env = dict(os.environ, PYTHONUNBUFFERED="1", RSPRIOR_JAX_CACHE=jax.config.jax_compilation_cache_dir)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")  # the suite's compile cache: tests/conftest.py
     r = subprocess.run([sys.executable, "-m", "rsprior_jax.analyze", tiny_run, "--episodes", "4"], cwd=ROOT,
                        capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-2000:]

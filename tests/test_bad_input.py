@@ -11,7 +11,6 @@ import os
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 
 import numpy as np
@@ -22,13 +21,12 @@ from rsprior_jax import config as C
 from rsprior_jax import policy
 from rsprior_jax.drivers import runner, sweep
 
-CACHE = os.environ.get("RSPRIOR_JAX_TEST_CACHE", os.path.join(tempfile.gettempdir(), "rsprior_jax_test_xla"))
 # Every program cached, the many small ones of the probe set included: a command then starts in seconds.
 FAST_START = {"JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
 
 
 def _cli(*args, cwd, module="rsprior_jax", timeout=300):
-    env = dict(os.environ, PYTHONUNBUFFERED="1", RSPRIOR_JAX_CACHE=CACHE, **FAST_START)
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **FAST_START)  # the suite's compile cache: tests/conftest.py
     return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, capture_output=True, text=True,
                           timeout=timeout, env=env)
 

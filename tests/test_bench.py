@@ -17,8 +17,7 @@ def test_bench_quick_json(tmp_path):
            "--sections", "env,train,runs,seq_train,state_update,profile", "--episodes", "4", "--runs", "2",
            "--seq-train-steps", "5", "--profile-dir", str(tmp_path / "prof"), "--profile-top", "5",
            "--modes", "coalesce,map"]
-    env = {**os.environ, "JAX_PLATFORMS": "cpu",
-           "RSPRIOR_JAX_CACHE": os.path.join(os.environ.get("TMPDIR", "/tmp"), "rsprior_jax_test_xla")}
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}  # the suite's compile cache: tests/conftest.py
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "sequential" in proc.stdout and "kinematic" in proc.stdout

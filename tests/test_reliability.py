@@ -4,7 +4,6 @@ import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 
 import jax
@@ -13,8 +12,6 @@ import pytest
 
 from rsprior_jax import config as C
 from rsprior_jax.drivers import runner
-
-CACHE = os.environ.get("RSPRIOR_JAX_TEST_CACHE", os.path.join(tempfile.gettempdir(), "rsprior_jax_test_xla"))
 
 
 def test_non_finite_loss_stops_with_a_clear_message(tmp_path):
@@ -68,7 +65,7 @@ def test_a_run_stopped_by_sigint_and_resumed_equals_an_uninterrupted_one(tmp_pat
     eval.json and the final parameters are bit-identical to a run that was never stopped."""
     args = ["--preset", "tiny", "--seeds", "1", "--no-progress", "--set", "chunk_steps=5"]
     # Every program cached (the probe set's many small ones too): each command starts in seconds.
-    env = dict(os.environ, PYTHONUNBUFFERED="1", RSPRIOR_JAX_CACHE=CACHE,
+    env = dict(os.environ, PYTHONUNBUFFERED="1",  # the suite's compile cache: tests/conftest.py
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     cli = [sys.executable, "-m", "rsprior_jax", "train"]
     whole, out = tmp_path / "whole", tmp_path / "stopped"

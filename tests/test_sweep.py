@@ -44,7 +44,6 @@ def _args(seeds, sets=()):
 def _env(devices):
     env = dict(os.environ)
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
-    env.setdefault("RSPRIOR_JAX_CACHE", os.path.join(os.environ.get("TMPDIR", "/tmp"), "rsprior_jax_test_xla"))
     return env
 
 
