@@ -1,5 +1,5 @@
 """The runs' keys made on the host (``keys.host_keys``) and the hyperparameters as host scalars: the same values as the
-device's programs gave, as host arrays, and no device array among a process's start-up values."""
+device's programs gave, as host arrays."""
 
 import jax
 import jax.numpy as jnp

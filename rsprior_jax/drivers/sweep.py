@@ -124,10 +124,9 @@ class Sweep:
     def init_args(self, members: list[int]) -> tuple:
         """``Trainer.init``'s arguments for runs `members` (host arrays): run r's key depends on its seed only
         (``fold_in(PRNGKey(base_seed), seed)``, each seed's made once, on the CPU: ``keys.host_keys``)."""
-        seeds = sorted({r % self.seeds for r in members})
         base = self.base_seed
-        by_seed = dict(zip(seeds, host_keys(lambda: [jax.random.fold_in(jax.random.PRNGKey(base), s) for s in seeds])))
-        keys = np.stack([by_seed[r % self.seeds] for r in members])
+        by_seed = host_keys(lambda: [jax.random.fold_in(jax.random.PRNGKey(base), s) for s in range(self.seeds)])
+        keys = by_seed[[r % self.seeds for r in members]]
         hyp = {k: np.array([self.run_hypers(r)[k] for r in members], np.float32) for k in C.DEFAULT_HYPERS}
         return keys, hyp
 
