@@ -28,7 +28,7 @@ for pair in ${RUNS:-before=. after=.}; do
     seen="$seen$pkg "
     (
       cd "$pkg" && export PYTHONPATH="$pkg:${PYTHONPATH:-}"
-      mkdir -p experiments_here && cp "$here/hlo_sources.py" experiments_here/  # its --preset imports from its parent
+      mkdir -p experiments_here && cp "$here/hlo_sources.py" "$here/hlo_lookup.py" experiments_here/  # its --preset imports from its parent
       timeout "${LIMIT:-150}" python experiments_here/hlo_sources.py --preset "${PRESET:-default}" --runs "${NRUNS:-10}" \
         ${SET:+--set $SET} --save-module "$OUT/module_$label.txt.gz" --out "$OUT/sources_$label.json" \
         > "$OUT/sources_$label.txt" 2>&1
