@@ -4,7 +4,8 @@
 # .whl_stats/), only those the device's image lacks: rliable, arch, tensorboardX, and pandas 2.3.3 with pytz and tzdata,
 # because arch 7.2.0 fails to import against the image's pandas 3 (`deprecate_kwarg`). The image already has
 # statsmodels, seaborn, patsy, formulaic, narwhals, wrapt, protobuf, absl-py and etils; carrying them too goes past the
-# 64 MiB a call may carry beside the tracked tree. About 31 MB (build/whl_m: 18 MB). In a `run` call: carry ["build/whl_g"] and begin with
+# 64 MiB a call may carry beside the tracked tree. About 31 MB (build/whl_m, MuJoCo and MJX alone: 18 MB). In a
+# `run` call: carry ["build/whl_g"] and begin with
 #   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site build/whl_g/*.whl
 #   export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 set -euo pipefail
