@@ -128,6 +128,31 @@ def test_a_timed_checkpoint_is_not_taken_on_the_last_chunk(tmp_path):
     assert not any(rundir._without_replay(manager, step) for step in steps[:-1])
 
 
+def test_a_stop_after_the_chunk_that_spends_the_budget_saves_no_replay_and_the_resume_finishes_alike(tmp_path):
+    """A stop that comes after the chunk that spent the budget (here `max_chunks`, as a signal there would) saves
+    that chunk without the replay, as the finished run's last checkpoint; the resume trains nothing and ends as the
+    run never stopped did."""
+    import orbax.checkpoint as ocp
+
+    from rsprior_jax import rundir
+
+    cfg = C.preset("tiny", episodes=4, num_seeds=1)
+    whole, part = str(tmp_path / "whole"), str(tmp_path / "part")
+    done = runner.train(cfg, C.hypers(), whole, progress=False, log=lambda *_: None)
+    options = ocp.CheckpointManagerOptions(create=False)
+    last = ocp.CheckpointManager(os.path.join(whole, "checkpoints"), options=options).latest_step()
+    stopped = runner.train(cfg, C.hypers(), part, progress=False, max_chunks=last, log=lambda *_: None)
+    assert stopped == {"stopped": True, "chunk": last}
+    manager = ocp.CheckpointManager(os.path.join(part, "checkpoints"), options=options)
+    assert manager.all_steps() == [last] and rundir._without_replay(manager, last)
+    again = runner.train(None, None, part, resume=True, progress=False, log=lambda *_: None)
+    for key in ("episodes", "eval_success", "eval_crash", "eval_return"):
+        assert again[key] == done[key], key
+    for name in ("metrics.csv", "episodes.csv"):
+        with open(os.path.join(part, name)) as a, open(os.path.join(whole, name)) as b:
+            assert a.read() == b.read(), name
+
+
 def test_a_callers_stop_request_stops_after_a_chunk_with_a_checkpoint(tmp_path):
     out = tmp_path / "run"
     lines = []

@@ -89,10 +89,10 @@ def train(config: C.TrainConfig | None, hypers: dict | None, out: str, seed: int
     ``should_stop()`` returning True after a chunk (a caller's own stop request, e.g. a signal
     that came before this function took over SIGINT/SIGTERM).
     ``keep_checkpoints`` is how many checkpoints stay on disk. Each holds the replay, except the last one of a
-    finished run: a finished run trains no more and no reader of it (analysis, export, the reproduction) uses its
-    replay, so that checkpoint is saved without it (``replay=None``: 6 GB less to copy from the device and write for
-    10 runs of the default preset), and ``rundir.restore_checkpoint`` gives its runs the empty replay ``buffer.init``
-    makes.
+    finished run, a stop after the chunk that spent the budget included: a finished run trains no more and no reader
+    of it (analysis, export, the reproduction) uses its replay, so that checkpoint is saved without it
+    (``replay=None``: 6 GB less to copy from the device and write for 10 runs of the default preset), and
+    ``rundir.restore_checkpoint`` gives its runs the empty replay ``buffer.init`` makes.
     """
     with StopSignals() as stop:
         return _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_every_s, max_chunks, log,
@@ -215,11 +215,16 @@ def _train(config, hypers, out, seed, resume, overwrite, progress, checkpoint_ev
                         sps=f"{steps_per_chunk / seconds:.0f}")
         bar.refresh()
 
+    finished = budget_reached(config.episodes)
+
+    def checkpoint(step, runs):  # the loop's saves; a stop after the chunk that spent the budget leaves the replay out
+        save(step, runs.replace(replay=None) if finished(runs) else runs)
+
     try:
         chunk_fn = lambda r: ahead.chunk.get()(r)  # noqa: E731  (waits for its compile at the first chunk only)
-        result = run_chunks(chunk_fn, runs, on_chunk, requested, done=budget_reached(config.episodes),
+        result = run_chunks(chunk_fn, runs, on_chunk, requested, done=finished,
                             limit=chunk_limit(config, trainer.env.config.max_steps), start=start,
-                            max_chunks=max_chunks, checkpoint=save,
+                            max_chunks=max_chunks, checkpoint=checkpoint,
                             checkpoint_every_s=checkpoint_every_s, signals=False)  # ``stop`` has them
     finally:
         bar.close()
