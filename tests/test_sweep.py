@@ -305,3 +305,35 @@ def test_point_sweep_names_points_and_keeps_diagnostics(tmp_path, monkeypatch, c
     assert sweep.main(cmd[3:]) == 0
     assert "4 of 4 runs done, 0 chunk(s) to go" in capsys.readouterr().out
     assert (out / "results.csv").read_text() == table and "| weak_causality |" in (out / "summary.md").read_text()
+    monkeypatch.undo()
+
+    # A stop after the training chunk that spent the runs' budget (as a signal there would come): their results are
+    # written, as the uninterrupted sweep's, and no in-flight checkpoint (no replay) is saved.
+    last = len(timeline["chunks"])
+
+    class StopAtTheLastChunk:  # the sweep's StopSignals, set from the stop check after the last training chunk on
+        signal, calls = None, 0
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *_):
+            pass
+
+        def __call__(self):
+            self.calls += 1
+            if self.calls >= last:
+                self.signal = signal.SIGINT
+            return self.signal is not None
+
+    monkeypatch.setattr(sweep, "StopSignals", StopAtTheLastChunk)
+    stopped_out = tmp_path / "stopped_at_the_end"
+    assert sweep.main([str(stopped_out) if a == str(out) else a for a in cmd[3:]]) == 0
+    printed = capsys.readouterr().out
+    assert "after a finished chunk" in printed and "the chunk in flight is saved" not in printed, printed
+    assert not (stopped_out / "inflight.json").exists()
+    assert not [d for d in os.listdir(stopped_out / "inflight") if d.isdigit()]  # no step saved
+    for r in range(4):
+        a, b = (json.loads((d / "runs" / f"run_{r:05d}.json").read_text()) for d in (out, stopped_out))
+        assert {k: v for k, v in a.items() if "wall" not in k} == {k: v for k, v in b.items() if "wall" not in k}, r
+    assert not json.loads((stopped_out / "timeline" / "runs_00000.json").read_text())["stopped"]

@@ -36,7 +36,8 @@ Sweep folder::
                       state_updates, diagnostics (the last State-Net update's, ``train.DIAGNOSTICS``;
                       null before the first), success_curve / crash_curve (per CURVE_WINDOW episodes),
                       probe_scores (the final probe R^2, representations without State-Net updates)
-    inflight/         orbax checkpoint of the chunk in flight, written on SIGINT/SIGTERM
+    inflight/         orbax checkpoint of the chunk in flight, written on SIGINT/SIGTERM (a stop after the
+                      step that spent its runs' budget writes their files instead)
     inflight.json     which runs (and chunk size) that checkpoint holds
     timeline/runs_NNNNN.json   per chunk of runs (its first run's number): each compiled training chunk's
                       seconds and the State-Net updates it held, of the last time the chunk trained (from
@@ -292,17 +293,21 @@ def run_sweep(sweep: Sweep, out: str, chunk_size: int | None = None, overwrite: 
                                   then=imports_begin)
         if runs is None:
             runs = init_ahead.get()(*args)
+        finished = budget_reached(sweep.config.episodes, _to_host)
         result = run_chunks(lambda r: ahead.get()(r), runs, timeline, should_stop=stopping, signals=False,
-                            start=steps, limit=limit, done=budget_reached(sweep.config.episodes, _to_host))
+                            start=steps, limit=limit, done=finished)
         runs = result.runs
+        # A stop after the step that spent the budget keeps the chunk's results, not its replay: they are written
+        # below, and the loop over the chunks stops after them (the stop is still set).
+        stopped = result.stopped is not None and not finished(runs)
         if lead:
             os.makedirs(os.path.join(out, "timeline"), exist_ok=True)
             atomic_write(os.path.join(out, "timeline", f"runs_{members[0]:05d}.json"), json.dumps(
-                {"members": [members[0], members[-1]], "start_chunk": steps, "stopped": result.stopped is not None,
+                {"members": [members[0], members[-1]], "start_chunk": steps, "stopped": stopped,
                  "chunks": [[round(t, 6), n] for t, n in timeline.chunks]}))
         jax.block_until_ready(runs.episodes)
         wall = elapsed + time.perf_counter() - t0
-        if result.stopped is not None:
+        if stopped:
             manager.save(result.chunk, args=ocp.args.StandardSave(runs), force=True)
             manager.wait_until_finished()
             if lead:
